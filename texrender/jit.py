@@ -7,8 +7,9 @@ Caching
 -------
 ``cache=True`` everywhere, so a second process starts warm. Numba keys a cached kernel on the
 source of *its own* file only: editing a jitted helper in another module leaves callers stale.
-We therefore point numba's cache at a directory named after a hash of every ``.py`` file of the
-package, so any edit to any kernel source gives a fresh cache (old ones are pruned). A user who
+We therefore point numba's cache at a directory named after a hash of every file a kernel can
+depend on (:func:`kernel_sources`), so any edit to kernel source gives a fresh cache (old ones
+are pruned) while edits to orchestration code keep it. A user who
 sets ``NUMBA_CACHE_DIR`` gets the same scheme below that directory.
 
 fastmath
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -29,9 +31,51 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 _KEEP_CACHES = 3  # how many source-hash cache dirs survive pruning
 
 
+_KERNEL_MARK = re.compile(rb"^@(kernel|inline_kernel|parallel_kernel)\b", re.M)
+_IMPORT = re.compile(rb"^from (texrender(?:\.\w+)*) import ([\w ,()]+)", re.M)
+
+
+def _module_file(name: str) -> Path | None:
+    rel = Path(*name.split(".")[1:])
+    for cand in (_PACKAGE_DIR / rel.with_suffix(".py"), _PACKAGE_DIR / rel / "__init__.py"):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _imported_files(src: bytes) -> set[Path]:
+    """Package files named by the top-level ``from texrender.x import y`` lines of ``src``."""
+    out = set()
+    for mod, names in _IMPORT.findall(src):
+        mod = mod.decode()
+        for cand in [mod] + [f"{mod}.{n.strip()}" for n in names.decode().strip("()").split(",")]:
+            f = _module_file(cand.split(" as ")[0].strip())
+            if f is not None:
+                out.add(f)
+    return out
+
+
+def kernel_sources() -> list[Path]:
+    """The files whose content a compiled kernel can depend on.
+
+    Kernel files (a ``@kernel``-style decorator at column 0), plus two levels of the modules
+    they import: a kernel sees its module's globals, which are frozen into the machine code,
+    and those globals may be computed from the next module's. Orchestration code (api,
+    pipeline, scene loading, outputs, CLI) is outside this set, so editing it keeps the cache.
+    """
+    files = {p: p.read_bytes() for p in _PACKAGE_DIR.rglob("*.py")}
+    chosen = {p for p, src in files.items() if _KERNEL_MARK.search(src)}
+    chosen.add(Path(__file__).resolve())
+    frontier = set(chosen)
+    for _ in range(2):
+        frontier = set().union(*(_imported_files(files[p]) for p in frontier if p in files))
+        chosen |= frontier
+    return sorted(chosen)
+
+
 def _source_hash() -> str:
     h = hashlib.sha1()
-    for path in sorted(_PACKAGE_DIR.rglob("*.py")):
+    for path in kernel_sources():
         h.update(str(path.relative_to(_PACKAGE_DIR)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

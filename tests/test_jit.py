@@ -1,0 +1,29 @@
+"""The numba cache key: which source files can make a cached kernel stale."""
+
+from texrender import jit
+
+
+def _names():
+    return {str(p.relative_to(jit._PACKAGE_DIR)) for p in jit.kernel_sources()}
+
+
+def test_kernel_files_and_their_constant_modules_are_hashed():
+    names = _names()
+    # Kernel files themselves.
+    for f in ("raster/kernels.py", "shading/kernel.py", "shading/shadow_lookup.py",
+              "shading/envmap.py", "textures/sampling.py", "geometry/bvh.py", "jit.py"):
+        assert f in names
+    # Modules whose globals kernels freeze in as constants (bit tables, texture table layout).
+    for f in ("shading/tables.py", "shading/shadows.py", "textures/table.py"):
+        assert f in names
+
+
+def test_orchestration_code_does_not_invalidate_the_cache():
+    names = _names()
+    for f in ("api.py", "pipeline.py", "plan.py", "scene/loader.py", "scene/model.py",
+              "output/writers.py", "output/aovs.py"):
+        assert f not in names
+
+
+def test_cache_dir_is_named_after_the_hash():
+    assert jit.CACHE_DIR.name == f"src-{jit._source_hash()}"
