@@ -468,3 +468,28 @@ def test_sample_single_texel_texture_is_constant():
             out = np.zeros((len(uv), 4), np.float32)
             sample_many(table.data, table.info, 0, uv, out)
             np.testing.assert_allclose(out, np.broadcast_to(img[0, 0], out.shape), atol=1e-7)
+
+
+def test_eight_bit_images_keep_their_codes_and_decode_through_the_table(tmp_path):
+    """8-bit files are read as codes; pixels equal OIIO's float read (k * (1/255)) and the sRGB
+    table equals the exact curve at those values."""
+    import OpenImageIO as oiio
+
+    from texrender.textures.color import _srgb_to_linear_exact, srgb8_to_linear_table
+    from texrender.textures.image_io import load_image
+
+    codes = np.arange(256 * 3, dtype=np.uint8).reshape(16, 16, 3)
+    path = tmp_path / "ramp.png"
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(16, 16, 3, oiio.UINT8))
+    out.write_image(codes)
+    out.close()
+    image = load_image(path)
+    assert image.codes is not None and np.array_equal(image.codes, codes)
+    inp = oiio.ImageInput.open(str(path))
+    ref = np.asarray(inp.read_image(0, 0, 0, 3, oiio.FLOAT)).reshape(16, 16, 3)
+    inp.close()
+    assert np.array_equal(image.pixels, ref)
+    table = srgb8_to_linear_table()
+    assert np.array_equal(table[codes], _srgb_to_linear_exact(ref))
+    assert table[0] == 0.0 and table[255] == 1.0

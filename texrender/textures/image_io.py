@@ -17,6 +17,8 @@ import OpenImageIO as oiio
 from texrender.errors import ImageError
 
 _FLOAT_BASETYPES = (oiio.BASETYPE.HALF, oiio.BASETYPE.FLOAT, oiio.BASETYPE.DOUBLE)
+_EIGHT_BIT = (oiio.BASETYPE.UINT8, oiio.BASETYPE.UCHAR)  # the same type under two names
+_UNIT8 = np.arange(256, dtype=np.float32) * np.float32(1.0 / 255.0)  # code k as OIIO reads it
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,9 @@ class LoadedImage:
     channels: int
     is_float: bool  # the file stores half/float/double (so its values are linear already)
     channel_names: tuple[str, ...]
+    # The file's 8-bit codes (H, W, C) when every kept channel is 8-bit: sRGB decoding is then
+    # one table lookup per texel instead of a pow() (``pixels`` is exactly codes / 255).
+    codes: np.ndarray | None = None
 
 
 def _select_channels(names: tuple[str, ...]) -> list[int]:
@@ -68,15 +73,22 @@ def load_image(path) -> LoadedImage:
     try:
         spec = inp.spec()
         names = tuple(spec.channelnames)
-        pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+        formats = list(spec.channelformats) or [spec.format] * spec.nchannels
+        eight_bit = all(f.basetype in _EIGHT_BIT for f in formats)
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.UINT8 if eight_bit else oiio.FLOAT)
         if pixels is None or inp.has_error:
             message = inp.geterror() or oiio.geterror() or "read failed"
             raise ImageError(f"cannot read image {path}: {_one_line(message)}")
     finally:
         inp.close()
-    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
     keep = _select_channels(names)
-    formats = list(spec.channelformats) or [spec.format] * spec.nchannels
     is_float = any(formats[i].basetype in _FLOAT_BASETYPES for i in keep)
-    return LoadedImage(pixels=np.ascontiguousarray(pixels[:, :, keep]), channels=len(keep),
-                       is_float=is_float, channel_names=tuple(names[i] for i in keep))
+    shape = (spec.height, spec.width, spec.nchannels)
+    codes = None
+    if eight_bit:
+        codes = np.ascontiguousarray(np.asarray(pixels, dtype=np.uint8).reshape(shape)[:, :, keep])
+        pixels = _UNIT8[codes]
+    else:
+        pixels = np.ascontiguousarray(np.asarray(pixels, dtype=np.float32).reshape(shape)[:, :, keep])
+    return LoadedImage(pixels=pixels, channels=len(keep), is_float=is_float,
+                       channel_names=tuple(names[i] for i in keep), codes=codes)

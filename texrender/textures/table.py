@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from texrender.errors import ImageError, SceneError
-from texrender.textures.color import srgb_to_linear
+from texrender.textures.color import srgb8_to_linear_table, srgb_to_linear
 from texrender.textures.image_io import load_image
 from texrender.textures.mip import downsample, level_sizes
 from texrender.textures.procedural import make_checker
@@ -260,7 +260,11 @@ def _decode(image, colorspace: str) -> np.ndarray:
         return image.pixels
     pixels = image.pixels.copy()
     colour = 1 if image.channels <= 2 else 3  # alpha is never sRGB-encoded
-    pixels[:, :, :colour] = srgb_to_linear(pixels[:, :, :colour])
+    codes = getattr(image, "codes", None)
+    if codes is not None:
+        pixels[:, :, :colour] = srgb8_to_linear_table()[codes[:, :, :colour]]
+    else:
+        pixels[:, :, :colour] = srgb_to_linear(pixels[:, :, :colour])
     return pixels
 
 
