@@ -163,7 +163,7 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
                 else:
                     vis, code = map_visibility(maps, table, i, qx, qy, qz, gx, gy, gz,
                                                np.float64(lx), np.float64(ly), np.float64(lz),
-                                               lpx, lpy, lpz)
+                                               lpx, lpy, lpz, want_shadow)
             irr *= vis
             if want_shadow:
                 shadow_acc[i] += w * vis

@@ -193,6 +193,11 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
     iy1 = int(math.floor(ty + half))
     base = int(table[i, S.SH_OFFSET]) + face * res * res
     ca, cb, cc, cd = _receiver(table, i, face, px, py, pz, gx, gy, gz, lpx, lpy, lpz, ortho)
+    if ix0 >= 0 and iy0 >= 0 and ix1 < res and iy1 < res:
+        # The whole box inside the face (almost every pixel): no per-tap bounds or face
+        # checks, branch-free compares, row sums weighted once per row.
+        return _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, tx + half, ty + half,
+                           ortho, scale, ca, cb, cc, cd, bias) / (width * width)
     lit = 0.0
     for iy in range(iy0, iy1 + 1):
         wy = min(iy + 1.0, ty + half) - max(float(iy), y0)
@@ -217,6 +222,43 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
 
 
 @inline_kernel
+def _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, x1, y1, ortho, scale, ca, cb, cc,
+                cd, bias):
+    """Area-weighted lit sum over texels [ix0, ix1] x [iy0, iy1], all inside the face; the
+    box is [x0, x1] x [y0, y1] in texel units. The same per-tap compare as _tap_fast."""
+    inv_res = 2.0 / res
+    lit = 0.0
+    for iy in range(iy0, iy1 + 1):
+        wy = min(iy + 1.0, y1) - max(float(iy), y0)
+        y = (1.0 - (iy + 0.5) * inv_res) * scale
+        row = maps[base + iy * res + ix0:base + iy * res + ix1 + 1]
+        acc = 0.0
+        if ortho:
+            ry = ca + cc * y
+            for j in range(row.shape[0]):
+                ix = ix0 + j
+                wx = min(ix + 1.0, x1) - max(float(ix), x0)
+                predicted = ry + cb * (((ix + 0.5) * inv_res - 1.0) * scale)
+                ok = np.float64(row[j]) >= predicted - bias - _REL_EPS * abs(predicted)
+                acc += wx if ok else 0.0
+        else:
+            yy = y * y + 1.0
+            ry = cc * y - cd
+            for j in range(row.shape[0]):
+                ix = ix0 + j
+                wx = min(ix + 1.0, x1) - max(float(ix), x0)
+                x = ((ix + 0.5) * inv_res - 1.0) * scale
+                cos_n = (cb * x + ry) / math.sqrt(x * x + yy)
+                if abs(cos_n) < _GRAZING:
+                    cos_n = -_GRAZING if cos_n <= 0.0 else _GRAZING
+                predicted = ca / cos_n
+                ok = np.float64(row[j]) >= predicted - bias - _REL_EPS * abs(predicted)
+                acc += wx if ok else 0.0
+        lit += wy * acc
+    return lit
+
+
+@inline_kernel
 def _bias(table, i, tw, gx, gy, gz, lx, ly, lz):
     """bias + slope_bias * (depth change across one texel along the steepest slope)."""
     c = max(abs(gx * lx + gy * ly + gz * lz), _GRAZING)
@@ -225,12 +267,14 @@ def _bias(table, i, tw, gx, gy, gz, lx, ly, lz):
 
 
 @inline_kernel
-def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy, lpz):
+def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy, lpz,
+                   want_code):
     """(visibility in [0, 1], shadow-test code) of light ``i`` at world point p.
 
     ``g`` is the geometric normal, already turned towards the light; ``l`` the unit vector
     towards the light; ``lp`` the light's position (perspective maps). Test codes: 0 lit,
-    1 shadowed, 2 lit only thanks to the bias (the classic "almost the same" band).
+    1 shadowed, 2 lit only thanks to the bias (the classic "almost the same" band); without
+    ``want_code``, PCF and VSM skip that single compare and return code 0.
     """
     tech = int(table[i, S.SH_TECH])
     ortho = table[i, S.SH_ORTHO] != 0.0
@@ -239,6 +283,12 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
     scale = table[i, S.SH_SCALE]
     face, tx, ty, tw, qx, qy, qz = _frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz)
     bias = _bias(table, i, tw, gx, gy, gz, lx, ly, lz)
+    if not want_code and tech == S.TECH_PCF:
+        width = table[i, S.SH_KERNEL]
+        return np.float32(_pcf_box(maps, table, i, face, tx, ty, width, qx, qy, qz, gx, gy,
+                                   gz, lpx, lpy, lpz, ortho, scale, res, cube, bias)), 0
+    if not want_code and tech == S.TECH_VSM:
+        return _vsm(maps, table, i, face, tx, ty, qx, qy, qz, lpx, lpy, lpz, ortho, bias), 0
     # The classic single compare, which also gives the shadow-test colour.
     ix = int(math.floor(tx))
     iy = int(math.floor(ty))
