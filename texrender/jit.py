@@ -31,7 +31,7 @@ _PACKAGE_DIR = Path(__file__).resolve().parent
 _KEEP_CACHES = 3  # how many source-hash cache dirs survive pruning
 
 
-_KERNEL_MARK = re.compile(rb"^@(kernel|inline_kernel|parallel_kernel)\b", re.M)
+_KERNEL_MARK = re.compile(rb"^@\w*kernel\b", re.M)
 _IMPORT = re.compile(rb"^from (texrender(?:\.\w+)*) import ([\w ,()]+)", re.M)
 
 
@@ -125,6 +125,11 @@ that take tuples of arrays: a real call would pass every array struct by value p
 
 parallel_kernel = numba.njit(parallel=True, **_OPTIONS)
 """Kernel whose outer loop is a ``numba.prange`` over independent work items."""
+
+exact_parallel_kernel = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+"""Parallel kernel without fastmath: IEEE operations in source order (no FMA contraction, no
+reassociation), so its results equal the same expressions evaluated by NumPy bit for bit. For
+data conversions that must match a NumPy reference exactly."""
 
 prange = numba.prange
 

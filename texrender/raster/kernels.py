@@ -28,10 +28,13 @@ Everything called from a kernel lives in this file (numba caches per file, see t
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import get_thread_id
 
-from texrender.jit import inline_kernel, kernel, parallel_kernel, prange
+from texrender.jit import (exact_parallel_kernel, inline_kernel, kernel, parallel_kernel,
+                           prange)
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS  # fixed-point steps per pixel
@@ -922,3 +925,33 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
                                np.float64(gz[2 * RASTER_BLOCK + q]),
                                gi[_G_TRI * RASTER_BLOCK + q], tx0, tx1, ty0,
                                ty1, width, height, span, pattern, tiny & 1, short, depth, ids)
+
+
+@exact_parallel_kernel
+def linear_depth_kernel(z, ortho, near, far, base, c2, empty, out):
+    """Linear depth (world units) from reversed NDC depth ``z`` (res, res) into ``out``;
+    texels nothing covers get ``empty``.
+
+    Orthographic: depth along the light. Perspective: radial distance from the light, the
+    planar depth times sqrt(1 + x^2 + y^2) at the texel centre's view-plane position (x, y)
+    with ``base[x] = 1 + x^2`` and ``c2[y] = y^2`` (the same metric on every cube face).
+    float64 arithmetic, rounded to float32 where the map stores it, without fastmath: the
+    result is bit-identical to the same expressions evaluated by NumPy.
+    """
+    res = z.shape[0]
+    span = far - near
+    nf = near * far
+    for y in prange(res):
+        zr = z[y]
+        orow = out[y]
+        cy2 = c2[y]
+        for x in range(res):
+            zz = np.float64(zr[x])
+            if zz > 0.0:
+                if ortho:
+                    orow[x] = np.float32(far - zz * span)
+                else:
+                    d = np.float32(nf / max(zz * span + near, 1e-300))
+                    orow[x] = np.float32(np.float64(d) * math.sqrt(base[x] + cy2))
+            else:
+                orow[x] = empty

@@ -90,11 +90,14 @@ def guard_band(width: int, height: int) -> float:
 
 def rasterize(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.ndarray,
               width: int, height: int, samples: int = 1,
-              tri_cull: np.ndarray | None = None) -> VisibilityBuffer:
+              tri_cull: np.ndarray | None = None,
+              out: VisibilityBuffer | None = None) -> VisibilityBuffer:
     """Rasterize world-space triangles into a visibility buffer of width x height x samples.
 
     ``tri_cull[t] = 1`` culls triangle t when it faces away from the view. Triangles with a
-    vertex index out of range are dropped, like those with a non-finite vertex.
+    vertex index out of range are dropped, like those with a non-finite vertex. ``out``, a
+    buffer of an earlier call, is reused (and overwritten) when its shape matches: passes that
+    render many views (cube shadow maps) then touch fresh pages once.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
     # Unsigned: kernels index vertices without negative-index wraparound code (a negative
@@ -112,8 +115,11 @@ def rasterize(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.nd
 
     # Uninitialised: raster_kernel clears each tile itself (the pages' first touch, in
     # parallel, leaving the tile in cache for its triangles).
-    depth = np.empty((height, width, samples), dtype=np.float32)
-    ids = np.empty((height, width, samples), dtype=np.int32)
+    if out is not None and out.depth.shape == (height, width, samples):
+        depth, ids = out.depth, out.ids
+    else:
+        depth = np.empty((height, width, samples), dtype=np.float32)
+        ids = np.empty((height, width, samples), dtype=np.int32)
     if n_tris == 0:
         depth.fill(0.0)
         ids.fill(-1)

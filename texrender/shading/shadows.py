@@ -15,6 +15,7 @@ The table the kernel reads (float64, one row per light) is documented by the ``S
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +68,24 @@ class ShadowSetup:
     warnings: list[str] = field(default_factory=list)
 
 
+_POOL = threading.local()
+
+
+def _reused(name: str, size: int) -> np.ndarray:
+    """A float32 buffer of ``size`` kept per thread between frames (uninitialised).
+
+    Fresh pages cost far more than the depth pass itself on a VM (first-touch page faults:
+    measured 0.2-6 GB/s here), so a thread rendering frame after frame (batch, sweep, bench)
+    reuses the previous frame's buffers. Per thread, so concurrent renders never share one;
+    only the last frame's buffers are held.
+    """
+    buf = _POOL.__dict__.get(name)
+    if buf is None or buf.size != size:
+        buf = np.empty(size, dtype=np.float32)
+        _POOL.__dict__[name] = buf
+    return buf
+
+
 def map_bytes(light) -> int:
     s = light.shadow
     if s.technique in ("none", "raytraced"):
@@ -85,16 +104,6 @@ def check_budget(lights) -> None:
             key="lights")
 
 
-def _depth_from_ndc(z: np.ndarray, ortho: bool, near: float, far: float) -> np.ndarray:
-    """Linear depth (world units) from reversed NDC depth; empty texels get EMPTY_DEPTH."""
-    z64 = z.astype(np.float64)
-    if ortho:
-        d = far - z64 * (far - near)
-    else:
-        d = near * far / np.maximum(z64 * (far - near) + near, 1e-300)
-    return np.where(z > 0.0, d, EMPTY_DEPTH).astype(np.float32)
-
-
 def _quantise(x: float) -> float:
     """Round up to a step of 2^(1/4): the window size changes in coarse steps only."""
     return 2.0 ** (math.ceil(math.log2(max(x, 1e-30)) * 4.0) / 4.0)
@@ -109,8 +118,13 @@ def _light_basis(direction):
 
 
 def _bounds_in(view: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    q = points @ view[:3, :3].T + view[:3, 3]
-    return q.min(axis=0), q.max(axis=0)
+    """(min, max) of the points' coordinates in ``view``."""
+    if len(points) <= 64:
+        q = points @ view[:3, :3].T + view[:3, 3]
+        return q.min(axis=0), q.max(axis=0)
+    from texrender.shading.receivers import bounds_in  # numba: only for many points
+
+    return bounds_in(view, points)
 
 
 def _box_corners(bounds: np.ndarray) -> np.ndarray:
@@ -162,7 +176,7 @@ def _perspective_range(position, scene_bounds: np.ndarray):
 
 def _spot_reaches(light, receivers: np.ndarray) -> bool:
     """Whether a spot's cone can touch the visible receivers' bounding sphere."""
-    lo, hi = receivers.min(axis=0), receivers.max(axis=0)
+    lo, hi = _bounds_in(np.eye(4), receivers)
     c = 0.5 * (lo + hi)
     r = 0.5 * np.linalg.norm(hi - lo)
     p = np.asarray(light.position, dtype=np.float64)
@@ -177,18 +191,25 @@ def _spot_reaches(light, receivers: np.ndarray) -> bool:
 
 
 def _render_depth(geom, view: np.ndarray, proj: np.ndarray, res: int, ortho: bool,
-                  near: float, far: float, scale: float) -> np.ndarray:
-    """Linear depth map: orthographic maps hold depth along the light, perspective maps the
-    radial distance from the light (the same metric on every cube face)."""
-    from texrender.raster.rasterizer import rasterize  # numba: only when a pass runs
+                  near: float, far: float, scale: float, out: np.ndarray,
+                  scratch: dict) -> np.ndarray:
+    """Render one face's linear depth map into ``out`` (res, res): orthographic maps hold depth
+    along the light, perspective maps the radial distance from the light.
 
-    vis = rasterize(geom.positions, geom.indices, proj @ view, res, res, 1)
-    d = _depth_from_ndc(vis.depth[:, :, 0], ortho, near, far)
-    if ortho:
-        return d
+    ``scratch`` keeps the raster pass's visibility buffer per resolution, so the faces of a
+    frame reuse one buffer instead of touching fresh pages for each.
+    """
+    from texrender.raster.kernels import linear_depth_kernel  # numba: only when a pass runs
+    from texrender.raster.rasterizer import rasterize
+
+    vis = rasterize(geom.positions, geom.indices, proj @ view, res, res, 1,
+                    out=scratch.get(res))
+    scratch[res] = vis
     c = ((np.arange(res) + 0.5) / res * 2.0 - 1.0) * scale
-    radial = np.sqrt(1.0 + c[None, :] ** 2 + c[:, None] ** 2)
-    return np.where(d < S_EMPTY, d * radial, d).astype(np.float32)
+    c2 = c ** 2
+    linear_depth_kernel(vis.depth.reshape(res, res), bool(ortho), float(near), float(far),
+                        1.0 + c2, c2, EMPTY_DEPTH, out)
+    return out
 
 
 def _box_blur(img: np.ndarray, width: int) -> np.ndarray:
@@ -225,7 +246,7 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
     lights = scene.lights
     check_budget(lights)
     table = np.zeros((max(len(lights), 1), SH_SIZE), dtype=np.float64)
-    chunks: list[np.ndarray] = []
+    jobs: list[tuple] = []  # the depth passes to run, once every light's camera is fitted
     offset = 0
     setup = ShadowSetup(table, np.zeros(1, dtype=np.float32))
     visible = receivers is not None and len(receivers) > 0 and geom.triangle_count > 0
@@ -277,7 +298,6 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
                     views = [look_at(pos, pos + np.array(f), up) for f, up in CUBE_FACES]
                 proj = perspective(2.0 * math.degrees(math.atan(scale)), 1.0, near, far)
                 ortho = False
-            faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale) for v in views]
             row[SH_ACTIVE] = 1
             row[SH_OFFSET] = offset
             row[SH_RES] = res
@@ -288,25 +308,9 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
             row[SH_FAR] = far
             for f, v in enumerate(views):
                 row[SH_VIEW + 12 * f:SH_VIEW + 12 * (f + 1)] = v[:3, :].ravel()
-            if s.technique == "vsm":
-                maps = []
-                finite = np.concatenate([m[m < EMPTY_DEPTH].ravel() for m in faces] + [[near]])
-                lo, hi = float(finite.min()), float(max(finite.max(), far))
-                rng = max(hi - lo, 1e-12)
-                row[SH_VSM_MIN] = lo
-                row[SH_VSM_RANGE] = rng
-                for m in faces:
-                    dn = (np.minimum(m, hi).astype(np.float64) - lo) / rng
-                    moments = np.stack([dn, dn * dn], axis=-1)
-                    maps.append(_box_blur(moments, s.kernel).reshape(-1))
-                chunk = np.concatenate(maps)
-            else:
-                chunk = np.concatenate([m.reshape(-1) for m in faces])
-            chunks.append(chunk.astype(np.float32))
-            offset += chunk.size
-        if want_light_depth:
-            shown = [np.where(m < EMPTY_DEPTH, m, np.float32(far)) for m in faces]
-            setup.light_depth[light.name] = shown[0] if len(shown) == 1 else _cross_layout(shown)
+            size = len(views) * res * res * (2 if s.technique == "vsm" else 1)
+            jobs.append((i, light, views, proj, ortho, near, far, scale, res, offset, size))
+            offset += size
         kind = {"directional": "orthographic", "spot": "perspective",
                 "point": "cube (6 faces)"}[light.type]
         setup.cameras[light.name] = {
@@ -315,20 +319,46 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
             # orthographic: half-width of the window; perspective: tan(fov / 2)
             "scale": scale, "texel": 2.0 * scale / res}
         setup.passes[light.name] = f"{s.technique}, {kind} {res}x{res}"
-    if chunks:
-        setup.maps = np.concatenate(chunks)
+    if not jobs:
+        return setup
+    # One buffer for every map; each face's depth is written straight into its slice.
+    # Both it and the raster scratch are kept for the thread's next frame (see _reused).
+    maps = _reused("maps", offset)
+    scratch = _POOL.__dict__.setdefault("raster", {})
+    for i, light, views, proj, ortho, near, far, scale, res, start, size in jobs:
+        s = light.shadow
+        with timer(f"shadow:{light.name}"):
+            if s.technique == "vsm":
+                faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
+                                       np.empty((res, res), dtype=np.float32), scratch)
+                         for v in views]
+                row = table[i]
+                finite = np.concatenate([m[m < EMPTY_DEPTH].ravel() for m in faces] + [[near]])
+                lo, hi = float(finite.min()), float(max(finite.max(), far))
+                rng = max(hi - lo, 1e-12)
+                row[SH_VSM_MIN] = lo
+                row[SH_VSM_RANGE] = rng
+                for f, m in enumerate(faces):
+                    dn = (np.minimum(m, hi).astype(np.float64) - lo) / rng
+                    moments = np.stack([dn, dn * dn], axis=-1)
+                    n = 2 * res * res
+                    maps[start + f * n:start + (f + 1) * n] = _box_blur(moments,
+                                                                        s.kernel).reshape(-1)
+            else:
+                faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
+                                       maps[start + f * res * res:start + (f + 1) * res * res]
+                                       .reshape(res, res), scratch)
+                         for f, v in enumerate(views)]
+        if want_light_depth:
+            shown = [np.where(m < EMPTY_DEPTH, m, np.float32(far)) for m in faces]
+            setup.light_depth[light.name] = shown[0] if len(shown) == 1 else _cross_layout(shown)
+    setup.maps = maps
     return setup
 
 
-def visible_points(vis, view, stride: int = 1) -> np.ndarray:
-    """World positions of the nearest surface in every ``stride``-th pixel of the camera pass."""
-    depth = vis.depth[::stride, ::stride].max(axis=2).astype(np.float64)
-    ys, xs = np.nonzero(depth > 0.0)
-    if ys.size == 0:
-        return np.zeros((0, 3))
-    z = depth[ys, xs]
-    h, w = vis.depth.shape[:2]
-    ndc = np.stack([(xs * stride + 0.5) / w * 2.0 - 1.0, 1.0 - (ys * stride + 0.5) / h * 2.0,
-                    z, np.ones_like(z)], axis=1)
-    world = ndc @ np.linalg.inv(view.clip_from_world).T
-    return world[:, :3] / world[:, 3:4]
+def visible_points(vis, view) -> np.ndarray:
+    """World positions (N, 3) of the nearest surface in every covered pixel of the camera
+    pass (texrender/shading/receivers.py)."""
+    from texrender.shading.receivers import visible_points as points  # numba: when needed
+
+    return points(vis.depth, view.clip_from_world)

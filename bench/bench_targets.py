@@ -1,0 +1,175 @@
+"""Every speed target the issues set, measured in full renders, against its target.
+
+    .venv/bin/python bench/bench_targets.py            # all targets (about two minutes warm)
+    .venv/bin/python bench/bench_targets.py --cold     # also: process start and cold compile
+
+Each figure is a pass time from ``RenderResult.stats`` (median of ``--repeats`` renders in one
+process after a warm-up render, renders of the compared variants interleaved so that a noisy
+neighbour hits both alike). Per-pixel costs are the difference between two variants of the same
+scene divided by the pixels the feature touches. Shared 2-core VMs are noisy (+-15 %): compare
+figures from one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+import texrender  # noqa: E402
+import texrender.api  # noqa: E402
+
+EXAMPLE = ROOT / "scenes" / "example.toml"
+SUN = {"type": "directional", "direction": [-1.0, -2.0, -1.0], "intensity": 3.0}
+
+
+def example(samples=1, shadow=None, **extra):
+    """The example scene (~10k triangles) with one directional light, 1280x720."""
+    light = dict(SUN, shadow=shadow or {"technique": "none"})
+    over = {"render.samples": samples, "render.aovs": [], "objects[1].segments": [100, 50],
+            "lights": [light], "textures.checker.filter": "bilinear"}
+    over.update(extra)
+    return texrender.load_scene(EXAMPLE, over)
+
+
+def interleaved(scenes: dict, repeats: int) -> dict:
+    """name -> list of stats, renders interleaved round-robin after one warm-up each."""
+    for s in scenes.values():
+        texrender.render(s)
+    out = {k: [] for k in scenes}
+    for _ in range(repeats):
+        for k, s in scenes.items():
+            out[k].append(texrender.render(s).stats)
+    return out
+
+
+def med(stats_list, key):
+    return statistics.median(st["passes"].get(key, 0.0) for st in stats_list) * 1e3
+
+
+def covered(scene) -> int:
+    r = texrender.render(texrender.api.with_aovs(scene, ["depth"]))
+    return int(np.count_nonzero(r.aovs["depth"].reshape(r.aovs["depth"].shape[0], r.aovs["depth"].shape[1], -1)[..., 0] > 0))
+
+
+def differing_pixels(a, b) -> int:
+    """Pixels whose beauty differs between two variants: those the feature touches."""
+    ra, rb = texrender.render(a).image, texrender.render(b).image
+    return int(np.count_nonzero(np.any(ra != rb, axis=2)))
+
+
+def row(name, value, unit, target, ok_if_le=True):
+    ok = value <= target if ok_if_le else value >= target
+    print(f"  {name:<58} {value:9.2f} {unit:<6} target <= {target:g} {unit:<6} "
+          f"{'met' if ok else 'MISSED'}")
+    return ok
+
+
+def core(repeats):
+    print("issue 2, core (example scene, 1280x720, one directional light, no shadows)")
+    s1, s4 = example(1), example(4)
+    st = interleaved({"s1": s1, "s4": s4}, repeats)
+    tris = st["s1"][0]["triangles"]
+    row(f"raster, {tris} triangles, 1 sample", med(st["s1"], "raster"), "ms", 5)
+    row("shade, Lambert + one bilinear texture, 1 sample", med(st["s1"], "shade"), "ms", 10)
+    f1 = med(st["s1"], "raster") + med(st["s1"], "shade")
+    f4 = med(st["s4"], "raster") + med(st["s4"], "shade")
+    row("raster + shade, 4 samples / 1 sample", f4 / f1, "x", 2)
+    from bench_passes import million_triangle_scene
+    big = million_triangle_scene()
+    st = interleaved({"big": big}, max(3, repeats // 2))
+    row(f"raster, {st['big'][0]['triangles']} triangles, 1 sample", med(st["big"], "raster"),
+        "ms", 25)
+
+
+def filtering(repeats):
+    print("issue 4, filtering (example floor with the 512^2 brick photo, uv x8: minified)")
+    brick = str(ROOT / "scenes" / "assets" / "brick.png")
+    scenes = {}
+    for f in ("bilinear", "trilinear", "anisotropic"):
+        scenes[f] = example(1, **{"textures.checker": {"file": brick, "filter": f},
+                                  "materials.ground.albedo": {"texture": "checker",
+                                                              "scale": [8.0, 8.0]}})
+    st = interleaved(scenes, repeats)
+    bil = med(st["bilinear"], "shade")
+    print(f"  shade bilinear {bil:.2f} ms, trilinear {med(st['trilinear'], 'shade'):.2f} ms, "
+          f"anisotropic {med(st['anisotropic'], 'shade'):.2f} ms")
+    row("shade trilinear / bilinear", med(st["trilinear"], "shade") / bil, "x", 1.5)
+    row("shade anisotropic / bilinear", med(st["anisotropic"], "shade") / bil, "x", 3)
+
+
+def shadows(repeats):
+    print("issue 5, shadows (example scene, directional light, 2048^2 map)")
+    none = example(1)
+    pcf = example(1, shadow={"technique": "pcf", "kernel": 5, "resolution": 2048})
+    st = interleaved({"none": none, "pcf": pcf}, repeats)
+    row(f"depth pass 2048^2, {st['pcf'][0]['triangles']} triangles",
+        med(st["pcf"], f"shadow:{pcf.lights[0].name}"), "ms", 5)
+    px = covered(pcf)
+    extra = (med(st["pcf"], "shade") - med(st["none"], "shade")) * 1e6 / px
+    row(f"5x5 PCF, added shading time per covered pixel ({px} px)", extra, "ns", 15)
+
+
+def envmap(repeats):
+    print("issue 6, environment (envmap_latlong scene, 1280x720, 1 sample)")
+    scene = ROOT / "scenes" / "envmap_latlong.toml"
+    base = {"render.samples": 1, "render.width": 1280, "render.height": 720, "render.aovs": []}
+    with_env = texrender.load_scene(scene, base)
+    without = texrender.load_scene(scene, dict(base, **{
+        f"materials.{m}.reflect": None for m, mat in with_env.materials.items()
+        if mat.reflect is not None and mat.reflect.roughness == 0.0}))
+    st = interleaved({"env": with_env, "plain": without}, repeats)
+    px = differing_pixels(with_env, without)
+    extra = (med(st["env"], "shade") - med(st["plain"], "shade")) * 1e6 / max(px, 1)
+    row(f"mirror lookup, added shading time per reflective pixel ({px} px)", extra, "ns", 15)
+
+
+def process_figures():
+    print("issue 2, process figures (scenes/showcase.toml, 1280x720)")
+    exe = Path(sys.executable).with_name("texrender")
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [str(exe), str(ROOT / "scenes" / "showcase.toml"), "-o", f"{out}/s.exr", "-q"]
+        subprocess.run(cmd, check=True)
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True)
+            times.append(time.perf_counter() - t0)
+        row("process start to written image, warm cache", statistics.median(times), "s", 0.6)
+        with tempfile.TemporaryDirectory() as cache:
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
+            row("cold compile of every kernel (empty cache, whole render)",
+                time.perf_counter() - t0, "s", 20)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--cold", action="store_true", help="also process start and cold compile")
+    ap.add_argument("--only", choices=("core", "filtering", "shadows", "envmap"))
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT / "bench"))
+    import numba
+    print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads, "
+          f"{os.cpu_count()} cpus; median of {args.repeats}")
+    for name, fn in (("core", core), ("filtering", filtering), ("shadows", shadows),
+                     ("envmap", envmap)):
+        if args.only in (None, name):
+            fn(args.repeats)
+    if args.cold:
+        process_figures()
+
+
+if __name__ == "__main__":
+    main()
