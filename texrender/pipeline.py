@@ -78,14 +78,14 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
     with timer("textures"):
         texture_table = load_scene_textures(scene, plan.textures)
     view = camera_view(scene.camera, width, height)
-    tessellated: dict[str, int] = {}
+    tessellated: dict[str, dict[str, int]] = {}
 
     def displace(i, obj, mesh):
         material = scene.materials[obj.material]
         d = material.displacement
         if d is None:
             return mesh
-        from texrender.geometry.displace import displace_mesh
+        from texrender.geometry.displace import displace_mesh, mesh_bytes
 
         with timer("displacement"):
             out = displace_mesh(mesh, texture_table, texture_table.index(d.texture), d.scale,
@@ -94,7 +94,8 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
                                 clip_from_object=view.clip_from_world, width=width,
                                 height=height, max_triangles=d.max_triangles,
                                 key=f"materials.{material.name}.displacement")
-        tessellated[obj.name] = out.triangle_count
+        tessellated[obj.name] = {"triangles": out.triangle_count,
+                                 "vertices": out.vertex_count, "bytes": mesh_bytes(out)}
         return out
 
     with timer("geometry"):
@@ -132,10 +133,16 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
     if "environment" in plan.pass_names:
         from texrender.shading.envmap import build_envmap
 
+        from texrender.plan import glossy_materials
+        from texrender.textures.envmaps import DEFAULT_ROUGHNESS_LEVELS
+
         e = scene.environment
+        # Roughness levels are prefiltered only for a scene with a glossy material.
+        glossy = glossy_materials(scene, {o.material for o in scene.objects})
         with timer("environment"):
             envmap = build_envmap(str(e.file), e.mapping, rotate=e.rotate,
                                   intensity=e.intensity,
+                                  roughness_levels=DEFAULT_ROUGHNESS_LEVELS if glossy else (),
                                   camera_from_world=(view.camera_from_world
                                                      if e.mapping == "sphere" else None),
                                   file=scene.path, key="environment")
@@ -184,7 +191,10 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
             "buffers_bytes": int(plan.buffer_bytes()),
             "shadow_maps_bytes": int(setup.maps.nbytes) if setup.maps.size > 1 else 0,
             "bvh_bytes": int(bvh.memory_bytes()) if bvh is not None else 0,
+            # The displaced objects' meshes (also counted in geometry_bytes, concatenated).
+            "tessellation_bytes": sum(t["bytes"] for t in tessellated.values()),
         },
     }
     return RenderResult(image=beauty, alpha=alpha, aovs=aovs, stats=stats, scene=scene,
-                        plan=plan, light_depth=setup.light_depth, warnings=setup.warnings)
+                        plan=plan, light_depth=setup.light_depth,
+                        warnings=list(plan.warnings) + setup.warnings)

@@ -1,9 +1,15 @@
 """The render plan: which passes, maps and buffers a scene needs, derived before any work.
 
-The plan is pure data computed from the Scene (no arrays, no numba), printable with
+The plan is pure data computed from the Scene (no numba), printable with
 ``texrender plan scene.toml``. The pipeline runs exactly the passes listed here, loads exactly
 the textures listed here and allocates only the AOV buffers listed here: an effect the scene
 does not use costs nothing. Later techniques add their passes by extending ``make_plan``.
+
+Displaced objects are the one place the plan looks at geometry: it builds their base meshes
+and predicts what tessellating them makes (``predict_tessellation``: exact for uniform
+subdivision, a simulated lower bound for adaptive), so a tessellation past the object's
+``max_triangles`` is refused here, with what it would need, before any work, and one past
+``warn_triangles`` is a warning.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 
+from texrender.errors import ResourceLimitError
 from texrender.scene.loader import material_texture_refs
 from texrender.scene.model import Scene
 from texrender.shading.shadows import map_bytes
@@ -36,6 +43,18 @@ class BufferPlan:
 
 
 @dataclass(frozen=True)
+class TessellationPlan:
+    """What displacing one object will make (predicted; ``exact`` for uniform subdivision)."""
+    object: str
+    material: str
+    how: str
+    triangles: int
+    vertices: int
+    bytes: int
+    exact: bool
+
+
+@dataclass(frozen=True)
 class Plan:
     width: int
     height: int
@@ -48,6 +67,7 @@ class Plan:
     aovs: tuple[str, ...]
     buffers: tuple[BufferPlan, ...]
     warnings: tuple[str, ...] = field(default=())
+    tessellation: tuple[TessellationPlan, ...] = field(default=())
 
     @property
     def pass_names(self) -> tuple[str, ...]:
@@ -55,6 +75,9 @@ class Plan:
 
     def buffer_bytes(self) -> int:
         return sum(b.bytes for b in self.buffers)
+
+    def tessellation_bytes(self) -> int:
+        return sum(t.bytes for t in self.tessellation)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -77,6 +100,12 @@ class Plan:
             shape = " x ".join(str(s) for s in b.shape)
             lines.append(f"  {b.name:<14} {shape:<18} {b.dtype:<8} {_mib(b.bytes)}")
         lines.append(f"  {'total':<14} {'':<18} {'':<8} {_mib(self.buffer_bytes())}")
+        if self.tessellation:
+            lines.append("tessellation")
+            for t in self.tessellation:
+                about = "" if t.exact else "~"
+                lines.append(f"  {t.object:<14} {t.how:<22} {about}{t.triangles} triangles, "
+                             f"{about}{t.vertices} vertices, {about}{_mib(t.bytes)}")
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)
@@ -84,6 +113,56 @@ class Plan:
 
 def _mib(n: int) -> str:
     return f"{n / 2**20:.1f} MiB"
+
+
+def _plan_tessellation(scene: Scene, warnings: list[str]) -> list[TessellationPlan]:
+    """Predict every displaced object's tessellation; refuse one past its max_triangles."""
+    from texrender.camera import camera_view
+    from texrender.geometry.displace import predict_tessellation
+    from texrender.geometry.scene import object_world_mesh
+
+    out: list[TessellationPlan] = []
+    view = None
+    cache: dict = {}
+    r = scene.render
+    for i, obj in enumerate(scene.objects):
+        material = scene.materials.get(obj.material)
+        d = material.displacement if material is not None else None
+        if d is None:
+            continue
+        if view is None:
+            view = camera_view(scene.camera, r.width, r.height)
+        mesh = object_world_mesh(scene, i, cache)
+        name = obj.name or f"objects[{i}]"
+        key = f"materials.{material.name}.displacement"
+        if d.max_edge_pixels is not None:
+            how = f"max_edge_pixels = {d.max_edge_pixels:g}"
+            est = predict_tessellation(mesh, max_edge_pixels=d.max_edge_pixels,
+                                       clip_from_object=view.clip_from_world, width=r.width,
+                                       height=r.height, stop_above=d.max_triangles)
+        else:
+            how = f"subdivisions = {d.subdivisions or 0}"
+            est = predict_tessellation(mesh, subdivisions=d.subdivisions)
+        if est.lower_bound > d.max_triangles:
+            at_least = "" if est.exact else "at least "
+            raise ResourceLimitError(
+                f"object {name!r}: {how} would make {at_least}{est.lower_bound} triangles "
+                f"({'' if est.exact else '~'}{est.vertices} vertices, {_mib(est.bytes)}), more "
+                f"than max_triangles = {d.max_triangles}; use fewer subdivisions or a larger "
+                f"max_edge_pixels", file=scene.path, key=key)
+        if est.triangles > d.max_triangles:
+            warnings.append(f"object {name!r}: {how} may make up to ~{est.triangles} triangles "
+                            f"({_mib(est.bytes)}), more than max_triangles = "
+                            f"{d.max_triangles}; tessellation stops with an error if it does")
+        elif est.triangles > d.warn_triangles:
+            about = "" if est.exact else "~"
+            warnings.append(f"object {name!r}: {how} makes {about}{est.triangles} triangles "
+                            f"({about}{_mib(est.bytes)}), more than warn_triangles = "
+                            f"{d.warn_triangles} (the hard limit is max_triangles = "
+                            f"{d.max_triangles})")
+        out.append(TessellationPlan(name, material.name, how, est.triangles, est.vertices,
+                                    est.bytes, est.exact))
+    return out
 
 
 def make_plan(scene: Scene) -> Plan:
@@ -119,14 +198,20 @@ def make_plan(scene: Scene) -> Plan:
     if textures:
         passes.append(PassPlan("textures", f"load {len(textures)} texture(s)"))
     passes.append(PassPlan("geometry", f"{len(objects)} object(s) to world space"))
+    tessellation = _plan_tessellation(scene, warnings)
+    predicted = iter(tessellation)
     for o in scene.objects:
         d = scene.materials[o.material].displacement if o.material in scene.materials else None
         if d is not None:
             how = (f"{d.subdivisions} uniform subdivision level(s)" if d.subdivisions is not None
                    else f"adaptive to {d.max_edge_pixels:g} px edges" if d.max_edge_pixels
                    else "vertices as they are")
-            passes.append(PassPlan(f"displace:{o.name}", f"tessellate ({how}), displace by "
-                                   f"{d.texture!r} x {d.scale:g}; every pass sees it"))
+            t = next(predicted)
+            about = "" if t.exact else "~"
+            passes.append(PassPlan(f"displace:{o.name}", f"tessellate ({how}, {about}"
+                                   f"{t.triangles} triangles, {about}{_mib(t.bytes)}), "
+                                   f"displace by {d.texture!r} x {d.scale:g}; every pass "
+                                   "sees it"))
     passes.append(PassPlan("raster", f"camera pass, {s} sample(s)/px, visibility buffer"))
     shadow_bytes = 0
     for l in scene.lights:
@@ -148,8 +233,11 @@ def make_plan(scene: Scene) -> Plan:
         uses = [u for u, on in (("background", env.visible), ("ambient", env.ambient > 0),
                                 (f"reflections ({', '.join(reflective)})", bool(reflective)))
                 if on]
-        passes.append(PassPlan("environment", f"{env.mapping} map, MIP levels and roughness "
-                               f"levels; for {', '.join(uses)}"))
+        rough = glossy_materials(scene, used_materials)
+        levels = (f"MIP levels and roughness levels (glossy: {', '.join(rough)})" if rough
+                  else "MIP levels (no glossy material: no roughness prefiltering)")
+        passes.append(PassPlan("environment", f"{env.mapping} map, {levels}; for "
+                               f"{', '.join(uses)}"))
     elif reflective:
         warnings.append(f"materials {', '.join(reflective)} reflect, but the scene has no "
                         "[environment]: nothing to reflect")
@@ -172,4 +260,14 @@ def make_plan(scene: Scene) -> Plan:
 
     return Plan(width=w, height=h, samples=s, passes=tuple(passes), objects=objects,
                 materials=tuple(used_materials), textures=tuple(textures), lights=lights,
-                aovs=tuple(r.aovs), buffers=tuple(buffers), warnings=tuple(warnings))
+                aovs=tuple(r.aovs), buffers=tuple(buffers), warnings=tuple(warnings),
+                tessellation=tuple(tessellation))
+
+
+def glossy_materials(scene, used_materials) -> list[str]:
+    """The used materials whose reflections are glossy (roughness > 0): only they need the
+    environment's prefiltered roughness levels."""
+    return [m for m in used_materials if m in scene.materials
+            and scene.materials[m].reflect is not None
+            and scene.materials[m].reflect.strength > 0
+            and scene.materials[m].reflect.roughness > 0]
