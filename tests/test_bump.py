@@ -137,7 +137,7 @@ def test_displaced_sphere_has_no_cracks(tmp_path):
     scene = displaced_sphere_scene(noise, 0.3, aovs=("depth",))
     result = texrender.render(scene)
     base = build_primitive(scene.objects[1]).triangle_count
-    assert result.stats["tessellated"]["objects[1]"] == base * 16  # two 1-to-4 levels
+    assert result.stats["tessellated"]["objects[1]"]["triangles"] == base * 16  # 2 levels
     c = (np.arange(128) + 0.5) / 128 * 4 - 2
     x, z = np.meshgrid(c, c)
     # The displaced sphere (radius 1 to 1.3, top at y <= 3.3) covers everything within radius
@@ -160,3 +160,57 @@ def test_shadow_follows_the_displaced_shape(tmp_path):
     assert (plain["light0"][row, ring] == 1).all()   # radius 1: lit there
     assert (grown["light0"][row, ring] == 0).all()   # radius 1.5: in the shadow
     assert (grown["light0"][row, beyond] == 1).all()
+
+
+def test_bump_normal_agrees_with_fine_displacement_normal(tmp_path):
+    # h = scale * texel with texel = 0.5 + 0.25 (sin 2 pi k u + sin 2 pi k v) on a 4 x 4 plane:
+    # per axis a sine of amplitude A = scale / 4 and wavenumber w = 2 pi k / 4 in world units,
+    # slopes up to A w = 0.079 per axis (6.3 degrees together). Bump and displacement read
+    # the same texture and scale, so their normals differ only by how each differentiates it.
+    scale, k, n_tex, size = 0.1, 2, 1024, 128
+    t = (np.arange(n_tex) + 0.5) / n_tex
+    s = np.sin(2 * math.pi * k * t)
+    # Texel rows run top to bottom: v = 1 - (j + 0.5) / H, so row j holds sin at 1 - t_j.
+    tex = 0.5 + 0.25 * (s[None, :] + s[::-1, None])
+    textures = {"h": {"file": write_exr(tmp_path / "h.exr", tex), "filter": "bilinear"}}
+    plane = [{"mesh": "plane", "size": [4.0, 4.0], "material": "m"}]
+    aovs = ("normal_perturbed", "normal_geometric")
+
+    def normals(material):
+        scene = top_down({"albedo": [0.5] * 3, **material}, textures, size=size,
+                         objects=plane, aovs=aovs)
+        result = texrender.render(scene)
+        n = result.aovs["normal_perturbed"].astype(np.float64)
+        return n / np.linalg.norm(n, axis=2, keepdims=True), result
+
+    def displaced(levels):
+        return normals({"displacement": {"texture": "h", "scale": scale, "midlevel": 0.0,
+                                         "subdivisions": levels}})
+
+    def mean_angle(a, b):
+        cos = np.clip(np.einsum("yxc,yxc->yx", a, b), -1.0, 1.0)
+        return np.degrees(np.arccos(cos))[interior].mean()
+
+    c = (np.arange(size) + 0.5) / size * 4.0 - 2.0
+    interior = (np.abs(c)[:, None] < 1.8) & (np.abs(c)[None, :] < 1.8)  # one-sided normals
+    bump, _ = normals({"bump": {"texture": "h", "scale": scale}})
+    fine, fine_result = displaced(7)  # 2 * 4**7 triangles: vertex spacing 1/32
+    amp, w = scale / 4, 2 * math.pi * k / 4
+    step, spacing = 4.0 / size / 2, 4.0 / 2 ** 7  # bump step: half the pixel footprint
+    # Bound (per axis, summed over the two axes as a vector, x 1.5 margin): bump's forward
+    # difference is off by (step / 2) A w^2 |sin| (mean: 2/pi of it); the vertex normals by
+    # A w (w spacing)^2 (1/6 central difference + 1/8 linear interpolation). Predicts 0.118.
+    per_axis = (step / 2 * amp * w ** 2 * 2 / math.pi
+                + amp * w * (w * spacing) ** 2 * (1 / 6 + 1 / 8))
+    bound = math.degrees(1.5 * math.sqrt(2) * per_axis)
+    assert 0.17 < bound < 0.18
+    agree = mean_angle(bump, fine)
+    assert agree < bound, (agree, bound)  # measured: 0.111 degrees
+    # The bound can tell: a coarse displacement (spacing 1/2) and the flat normal are far off.
+    coarse, _ = displaced(3)
+    assert mean_angle(bump, coarse) > 10 * bound  # 2.1 degrees
+    flat = np.broadcast_to([0.0, 1.0, 0.0], bump.shape)
+    assert mean_angle(bump, flat) > 15 * bound  # 4.1 degrees
+    # The displaced plane's facets really tilt (the geometry moved, not only its normals).
+    g = fine_result.aovs["normal_geometric"]
+    assert np.abs(g[interior][:, 0]).max() > 0.05

@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import texrender
 from texrender.camera import make_view
 from texrender.errors import ResourceLimitError, SceneError
 from texrender.geometry import Mesh, cube_mesh, plane_mesh, sphere_mesh, torus_mesh
 from texrender.geometry.displace import (
-    DEFAULT_MAX_TRIANGLES, displace, displace_mesh, mesh_bytes, sample_height, subdivide,
-    subdivide_adaptive, tessellation_bytes, weld_positions)
+    DEFAULT_MAX_TRIANGLES, displace, displace_mesh, mesh_bytes, predict_tessellation,
+    sample_height, subdivide, subdivide_adaptive, tessellation_bytes, weld_positions)
+from texrender.scene import parse_scene
 from texrender.textures.table import build_texture_table
 
 
@@ -198,9 +200,9 @@ def test_displace_mesh_refuses_a_huge_subdivision_before_allocating():
     mesh = sphere_mesh(1.0, (64, 32))
     # 3968 * 4**12 triangles would need terabytes: only the prediction can have run.
     with pytest.raises(ResourceLimitError, match=r"subdivisions = 12 would make "
-                       r"66571993088 triangles .* MiB\), more than max_triangles = 4194304"):
+                       r"66571993088 triangles .* MiB\), more than max_triangles = 4000000"):
         displace_mesh(mesh, table, 0, 0.1, 0.5, subdivisions=12)
-    assert DEFAULT_MAX_TRIANGLES == 4194304
+    assert DEFAULT_MAX_TRIANGLES == 4_000_000  # the scene default, Displacement.max_triangles
 
 
 def test_subdivide_rejects_bad_levels():
@@ -473,3 +475,183 @@ def test_tessellation_bytes():
     m = plane_mesh()
     assert mesh_bytes(m) == sum(a.nbytes for a in (m.positions, m.normals, m.tangents,
                                                    m.indices, *m.uvs))
+
+
+# ------------------------------------------------------------------------------ budget: plan
+
+@pytest.mark.parametrize("mesh", [cube_mesh((1.0, 2.0, 3.0)), sphere_mesh(1.0, (16, 8)),
+                                  plane_mesh((2.0, 2.0), (3, 2))], ids=["cube", "sphere", "plane"])
+@pytest.mark.parametrize("levels", [0, 1, 3])
+def test_predict_tessellation_uniform_is_exact(mesh, levels):
+    est = predict_tessellation(mesh, subdivisions=levels)
+    out = subdivide(mesh, levels)
+    assert est.exact
+    assert (est.triangles, est.lower_bound, est.vertices, est.bytes) == (
+        out.triangle_count, out.triangle_count, out.vertex_count, mesh_bytes(out))
+
+
+def test_predict_tessellation_adaptive_matches_when_everything_is_on_screen():
+    # Every triangle is on screen, so the simulation decides every edge as the real pass.
+    view = make_view("perspective", (0.3, 0.5, 4.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+                     128, 128, 0.1, 100.0, fov=40.0)
+    for mesh in (sphere_mesh(1.0, (24, 12)), cube_mesh((1.5, 1.5, 1.5)),
+                 torus_mesh(1.0, 0.3, (16, 8))):
+        est = predict_tessellation(mesh, max_edge_pixels=3.0,
+                                   clip_from_object=view.clip_from_world, width=128, height=128)
+        out = subdivide_adaptive(mesh, view.clip_from_world, 128, 128, 3.0)
+        assert not est.exact
+        assert est.triangles == est.lower_bound == out.triangle_count > 8 * mesh.triangle_count
+        # Vertices from Euler's formula with seams as boundaries: within 2 %.
+        assert est.vertices == pytest.approx(out.vertex_count, rel=0.02)
+
+
+def test_predict_tessellation_adaptive_is_a_lower_bound_and_estimates_when_stopped():
+    mesh, view = grazing_setup()  # part of the plane is off screen
+    out = subdivide_adaptive(mesh, view.clip_from_world, 160, 90, 2.0, max_levels=12)
+    args = dict(max_edge_pixels=2.0, clip_from_object=view.clip_from_world, width=160,
+                height=90, max_levels=12)
+    full = predict_tessellation(mesh, **args)
+    assert full.triangles == full.lower_bound
+    # Off-screen triangles beside split edges are the only difference: 1.2 % here.
+    assert 0.98 * out.triangle_count < full.lower_bound <= out.triangle_count
+    stopped = predict_tessellation(mesh, **args, max_simulated=2000)
+    assert stopped.lower_bound < 2000 * 4 + mesh.triangle_count
+    assert stopped.lower_bound <= out.triangle_count <= stopped.triangles
+    early = predict_tessellation(mesh, **args, stop_above=500)
+    assert 500 < early.lower_bound <= out.triangle_count
+
+
+def budget_scene(displacement, segments=(64, 32)):
+    return parse_scene({
+        "render": {"width": 64, "height": 64},
+        "camera": {"eye": [0.0, 0.0, 4.0], "look_at": [0.0, 0.0, 0.0]},
+        "textures": {"h": {"procedural": "checker", "size": [8, 8]}},
+        "materials": {"m": {"displacement": {"texture": "h", **displacement}}},
+        "lights": [{"type": "directional"}],
+        "objects": [{"name": "ball", "mesh": "sphere", "segments": list(segments),
+                     "material": "m"}],
+    })
+
+
+def test_plan_predicts_the_tessellation_and_render_stats_report_it():
+    scene = budget_scene({"scale": 0.1, "subdivisions": 2})
+    plan = texrender.plan(scene)
+    (t,) = plan.tessellation
+    expected = subdivide(sphere_mesh(1.0, (64, 32)), 2)
+    assert (t.object, t.material, t.how, t.exact) == ("ball", "m", "subdivisions = 2", True)
+    assert (t.triangles, t.vertices, t.bytes) == (3968 * 16, expected.vertex_count,
+                                                  mesh_bytes(expected))
+    assert plan.tessellation_bytes() == t.bytes
+    assert plan.warnings == ()
+    assert "63488 triangles" in plan.describe()
+    stats = texrender.render(scene).stats
+    assert stats["tessellated"] == {"ball": {"triangles": 63488,
+                                             "vertices": expected.vertex_count,
+                                             "bytes": mesh_bytes(expected)}}
+    assert stats["memory"]["tessellation_bytes"] == mesh_bytes(expected)
+    assert stats["memory"]["geometry_bytes"] >= mesh_bytes(expected)
+    assert texrender.render(budget_scene({"scale": 0.1})).stats["memory"][
+        "tessellation_bytes"] == mesh_bytes(sphere_mesh(1.0, (64, 32)))
+
+
+def test_plan_warns_above_the_soft_budget():
+    scene = budget_scene({"scale": 0.1, "subdivisions": 2, "warn_triangles": 63487})
+    mib = mesh_bytes(subdivide(sphere_mesh(1.0, (64, 32)), 2)) / 2**20
+    warning = (f"object 'ball': subdivisions = 2 makes 63488 triangles ({mib:.1f} MiB), more "
+               f"than warn_triangles = 63487 (the hard limit is max_triangles = 4000000)")
+    assert texrender.plan(scene).warnings == (warning,)
+    assert f"warning: {warning}" in texrender.plan(scene).describe()
+    result = texrender.render(scene)  # a warning, not an error
+    assert warning in result.warnings
+    assert result.stats["tessellated"]["ball"]["triangles"] == 63488
+    at_limit = budget_scene({"scale": 0.1, "subdivisions": 2, "warn_triangles": 63488})
+    assert texrender.plan(at_limit).warnings == ()
+
+
+def test_plan_refuses_past_the_hard_limit_before_any_work():
+    # 3968 * 4**10 triangles, 140 GiB. The plan's prediction refuses it before tessellating.
+    scene = budget_scene({"scale": 0.1, "subdivisions": 10})
+    with pytest.raises(ResourceLimitError) as err:
+        texrender.plan(scene)
+    t = 3968 * 4 ** 10
+    assert str(err.value).startswith(
+        f"materials.m.displacement: object 'ball': subdivisions = 10 would make {t} triangles (")
+    need = predict_tessellation(sphere_mesh(1.0, (64, 32)), subdivisions=10)
+    assert f"{need.vertices} vertices, {need.bytes / 2**20:.1f} MiB), more than " \
+           "max_triangles = 4000000" in str(err.value)
+    assert need.bytes > 100 * 2 ** 30  # over 100 GiB: only a prediction can have run
+    passes = []
+    with pytest.raises(ResourceLimitError, match="subdivisions = 10 would make"):
+        texrender.render(scene, progress=passes.append)
+    assert passes == []  # not even the textures were loaded
+    # One triangle over the limit is refused; at the limit it renders.
+    with pytest.raises(ResourceLimitError, match="63488 triangles"):
+        texrender.plan(budget_scene({"scale": 0.1, "subdivisions": 2,
+                                     "max_triangles": 63487}))
+    ok = budget_scene({"scale": 0.1, "subdivisions": 2, "max_triangles": 63488})
+    assert texrender.plan(ok).tessellation[0].triangles == 63488
+
+
+def test_plan_refuses_an_adaptive_tessellation_it_proves_too_large():
+    scene = budget_scene({"scale": 0.1, "max_edge_pixels": 0.5, "max_triangles": 20000},
+                         segments=(16, 8))
+    with pytest.raises(ResourceLimitError, match=r"object 'ball': max_edge_pixels = 0.5 would "
+                       r"make at least \d+ triangles \(~\d+ vertices, [\d.]+ MiB\), more than "
+                       r"max_triangles = 20000"):
+        texrender.plan(scene)
+    fine = budget_scene({"scale": 0.1, "max_edge_pixels": 4.0}, segments=(16, 8))
+    (t,) = texrender.plan(fine).tessellation
+    assert not t.exact
+    assert texrender.render(fine).stats["tessellated"]["ball"]["triangles"] == t.triangles
+
+
+def test_cli_plan_shows_the_budget_warning_and_exits_2_past_the_limit(tmp_path):
+    from click.testing import CliRunner
+
+    from texrender_cli.main import cli
+
+    scene = tmp_path / "s.toml"
+    scene.write_text('''
+[camera]
+eye = [0.0, 0.0, 4.0]
+[textures.h]
+procedural = "checker"
+size = [8, 8]
+[materials.m]
+displacement = { texture = "h", scale = 0.1, subdivisions = 3, warn_triangles = 100000 }
+[[lights]]
+[[objects]]
+name = "ball"
+mesh = "sphere"
+material = "m"
+''')
+    r = CliRunner().invoke(cli, ["plan", str(scene)], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    assert "warning: object 'ball': subdivisions = 3 makes 253952 triangles" in r.stdout
+    assert "ball           subdivisions = 3       253952 triangles" in r.stdout
+    r = CliRunner().invoke(cli, ["plan", str(scene), "--set",
+                                 "materials.m.displacement.subdivisions=9"],
+                           catch_exceptions=False)
+    assert r.exit_code == 2
+    assert f"{scene}: materials.m.displacement: object 'ball': subdivisions = 9 would make " \
+           f"{3968 * 4 ** 9} triangles" in r.stderr
+
+
+def test_plan_warns_when_a_stopped_simulation_may_exceed_the_hard_limit(monkeypatch):
+    import texrender.geometry.displace as displace_module
+
+    real = displace_module.predict_tessellation
+    # A small simulation cap makes the plan extrapolate, as a huge adaptive object would.
+    monkeypatch.setattr(displace_module, "predict_tessellation",
+                        lambda *a, **k: real(*a, **k, max_simulated=200))
+    scene = budget_scene({"scale": 0.1, "max_edge_pixels": 1.0}, segments=(16, 8))
+    (t,) = texrender.plan(scene).tessellation
+    out = texrender.render(scene).stats["tessellated"]["ball"]["triangles"]
+    assert t.triangles > out  # extrapolated: 4**k children per remaining triangle
+    limit = (t.triangles + out) // 2
+    capped = budget_scene({"scale": 0.1, "max_edge_pixels": 1.0, "max_triangles": limit},
+                          segments=(16, 8))
+    (w,) = texrender.plan(capped).warnings
+    assert w == (f"object 'ball': max_edge_pixels = 1 may make up to ~{t.triangles} triangles "
+                 f"({t.bytes / 2**20:.1f} MiB), more than max_triangles = {limit}; "
+                 "tessellation stops with an error if it does")

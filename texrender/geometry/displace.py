@@ -57,16 +57,17 @@ Displacement is in the units of the mesh's space: apply it to the world-space me
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import ResourceLimitError, SceneError
-from ..textures.sampling import sample_many
 from .mesh import (Mesh, _dot, _scatter_add, _triangle_frames, basis_tangents, compute_normals,
                    compute_tangents, normalize)
 
 # 4M triangles are ~150 MB of vertex and index data with one uv set (bench/bench_displace.py):
 # a detailed displaced hero object; more is almost surely a subdivision level typo.
-DEFAULT_MAX_TRIANGLES = 1 << 22
+DEFAULT_MAX_TRIANGLES = 4_000_000  # the scene default (Displacement.max_triangles)
 DEFAULT_MAX_LEVELS = 8
 _INT32_MAX = np.iinfo(np.int32).max
 
@@ -255,7 +256,11 @@ def _outcodes(clip: np.ndarray) -> np.ndarray:
 def _view_terms(positions: np.ndarray, clip_from_object: np.ndarray, width: int, height: int):
     """Per vertex: clip outcodes, whether it is in front of the near plane, and its pixel
     position (x, y; meaningful only in front)."""
-    clip = positions.astype(np.float64) @ clip_from_object[:, :3].T + clip_from_object[:, 3]
+    # Written out rather than ``p @ m[:, :3].T``: numpy's matmul with that transposed view
+    # took 6x longer, and elementwise sums round the same on every machine.
+    p = positions.astype(np.float64)
+    m = clip_from_object
+    clip = (p[:, 0:1] * m[:, 0] + p[:, 1:2] * m[:, 1]) + (p[:, 2:3] * m[:, 2] + m[:, 3])
     in_front = (clip[:, 2] <= clip[:, 3]) & (clip[:, 3] > 0.0)
     w = np.where(in_front, clip[:, 3], 1.0)
     sx = (clip[:, 0] / w * 0.5 + 0.5) * width
@@ -346,6 +351,151 @@ def subdivide_adaptive(mesh: Mesh, clip_from_object: np.ndarray, width: int, hei
     return Mesh(active.positions, active.normals, active.uvs, active.tangents, indices)
 
 
+# ------------------------------------------------------------------- prediction (the plan)
+
+@dataclass(frozen=True)
+class TessellationEstimate:
+    """What tessellating one mesh will make, known before it runs (for the plan's budget).
+
+    ``exact``: uniform subdivision, whose counts follow from the mesh's vertex, edge and
+    triangle counts. Adaptive tessellation is simulated (:func:`predict_tessellation`):
+    ``lower_bound`` is then a count the real tessellation cannot stay below, and
+    ``triangles`` the estimate (equal to ``lower_bound`` unless the simulation stopped early).
+    """
+
+    triangles: int
+    vertices: int
+    bytes: int
+    lower_bound: int
+    exact: bool
+
+
+def _uniform_counts(mesh: Mesh, levels: int) -> tuple[int, int]:
+    """(triangles, vertices) after ``levels`` 1-to-4 passes: each pass adds a vertex per edge,
+    splits each edge in 2 and adds 3 edges per triangle."""
+    e = len(_edge_map(mesh.indices, mesh.vertex_count)[0]) if mesh.triangle_count else 0
+    v, t = mesh.vertex_count, mesh.triangle_count
+    for _ in range(int(levels)):
+        v, e, t = v + e, 2 * e + 3 * t, 4 * t
+    return t, v
+
+
+def predict_tessellation(mesh: Mesh, subdivisions: int | None = None,
+                         max_edge_pixels: float | None = None,
+                         clip_from_object: np.ndarray | None = None, width: int | None = None,
+                         height: int | None = None, max_levels: int = DEFAULT_MAX_LEVELS,
+                         stop_above: int | None = None,
+                         max_simulated: int = 1 << 18) -> TessellationEstimate:
+    """Triangles, vertices and bytes :func:`displace_mesh` will make, without tessellating.
+
+    Uniform ``subdivisions``: exact. Adaptive ``max_edge_pixels``: the refinement is simulated
+    triangle by triangle on corner positions only (no uvs, normals, welds or edge maps), with
+    the same midpoints, pixel lengths and split patterns as :func:`subdivide_adaptive`. The
+    one difference: the real pass also splits an invisible triangle's edge when a visible
+    neighbour shares it, which the simulation (each triangle on its own) does not, so its
+    count is a lower bound, exact unless such edges exist along the frustum's sides. The
+    simulation stops once its running count exceeds ``stop_above`` (the answer is then "too
+    many") or it holds more than ``max_simulated`` triangles; it then estimates each remaining
+    triangle as ``4**k`` children, k the passes its longest edge needs, and ``lower_bound``
+    keeps the count reached. An adaptive estimate's vertex count comes from Euler's formula
+    (:func:`_vertices_after_refinement`).
+    """
+    uv_sets = len(mesh.uvs)
+    if subdivisions is not None and max_edge_pixels is not None:
+        raise ValueError("give one of subdivisions and max_edge_pixels, not both")
+    if max_edge_pixels is None:
+        t, v = _uniform_counts(mesh, subdivisions or 0)
+        return TessellationEstimate(t, v, tessellation_bytes(v, t, uv_sets), t, True)
+    if clip_from_object is None or width is None or height is None:
+        raise ValueError("max_edge_pixels needs clip_from_object, width and height")
+    m = np.asarray(clip_from_object, dtype=np.float64)
+    limit_sq = float(max_edge_pixels) ** 2
+    tri = mesh.positions[mesh.indices]  # float32 (T, 3 corners, 3), as the real pass stores
+    done = 0
+    capped = False
+    for level in range(int(max_levels)):
+        if len(tri) == 0:
+            break
+        code, in_front, sx, sy = (a.reshape(-1, 3) for a in
+                                  _view_terms(tri.reshape(-1, 3), m, width, height))
+        visible = (code[:, 0] & code[:, 1] & code[:, 2]) == 0
+        nxt = [1, 2, 0]
+        measurable = in_front & in_front[:, nxt]
+        length_sq = (sx - sx[:, nxt]) ** 2 + (sy - sy[:, nxt]) ** 2  # edge k: corner k -> k+1
+        marked = (~measurable | (length_sq > limit_sq)) & visible[:, None]
+        split = marked.any(axis=1)
+        done += int((~split).sum())
+        tri, marked = tri[split], marked[split]
+        if len(tri) == 0:
+            break
+        tri = _split_corners(tri, marked)
+        if stop_above is not None and done + len(tri) > stop_above:
+            capped = True
+            break
+        if len(tri) > max_simulated and level + 1 < max_levels:
+            capped = True
+            break
+    lower = done + len(tri)
+    estimate = lower
+    if capped and len(tri):
+        remaining = int(max_levels) - level - 1
+        code, in_front, sx, sy = (a.reshape(-1, 3) for a in
+                                  _view_terms(tri.reshape(-1, 3), m, width, height))
+        visible = (code[:, 0] & code[:, 1] & code[:, 2]) == 0
+        nxt = [1, 2, 0]
+        longest = np.sqrt(((sx - sx[:, nxt]) ** 2 + (sy - sy[:, nxt]) ** 2).max(axis=1))
+        with np.errstate(divide="ignore"):
+            k = np.ceil(np.log2(np.maximum(longest, 1e-300) / float(max_edge_pixels)))
+        k = np.where(in_front.all(axis=1), np.clip(k, 0, remaining), remaining)
+        k = np.where(visible, k, 0).astype(np.int64)
+        estimate = done + int(np.sum(4.0 ** k))
+    vertices = _vertices_after_refinement(mesh, estimate)
+    return TessellationEstimate(estimate, vertices, tessellation_bytes(vertices, estimate,
+                                                                       uv_sets), lower, False)
+
+
+def _vertices_after_refinement(mesh: Mesh, triangles: int) -> int:
+    """Vertex count of a refinement of ``mesh`` to ``triangles`` triangles, from Euler's
+    formula (edges by vertex index, so uv seams count as boundaries): midpoint refinement
+    keeps V - E + T = chi and 3T + B = 2E, so V = chi + T/2 + B/2, with the boundary edges B
+    assumed to grow as sqrt(T) (exact for uniform refinement)."""
+    t0 = mesh.triangle_count
+    if t0 == 0:
+        return mesh.vertex_count
+    a = mesh.indices.astype(np.int64)
+    b = np.roll(a, -1, axis=1)
+    n = mesh.vertex_count
+    _, uses = np.unique(np.minimum(a, b) * n + np.maximum(a, b), return_counts=True)
+    used = len(np.unique(a))
+    chi = used - len(uses) + t0
+    boundary = int(np.sum(uses == 1)) * np.sqrt(triangles / t0)
+    return int(round(mesh.vertex_count - used + chi + triangles / 2 + boundary / 2))
+
+
+def _split_corners(tri: np.ndarray, marked: np.ndarray) -> np.ndarray:
+    """Children corner positions (float32 (n, 3, 3)) of triangles ``tri`` split by their
+    marked edges, with the templates and the two-edge variant rule of :func:`_split`."""
+    p = tri.astype(np.float64)
+    mids = ((p + p[:, [1, 2, 0]]) * 0.5).astype(np.float32)  # m_k on edge (v_k, v_k+1)
+    slots = np.concatenate([tri, mids], axis=1)  # (T, 6, 3)
+    mask = marked @ np.array([1, 2, 4])
+    variant = np.zeros(len(mask), dtype=np.int64)
+    for two, k in _PAIR_START.items():
+        sel = np.flatnonzero(mask == two)
+        if sel.size:
+            a, b, c = p[sel, k], p[sel, (k + 1) % 3], p[sel, (k + 2) % 3]
+            len_k = np.einsum("ij,ij->i", b - a, b - a)
+            len_next = np.einsum("ij,ij->i", c - b, c - b)
+            variant[sel] = len_next > len_k
+    pattern = mask * 2 + variant
+    parts = []
+    for (mk, v), template in _TEMPLATES.items():
+        sel = np.flatnonzero(pattern == mk * 2 + v)
+        if sel.size:
+            parts.append(slots[sel][:, template].reshape(-1, 3, 3))
+    return np.concatenate(parts) if parts else np.zeros((0, 3, 3), np.float32)
+
+
 # ----------------------------------------------------------------------------- displacement
 
 def _position_normals(mesh: Mesh, pos_id: np.ndarray, n_pos: int) -> np.ndarray:
@@ -411,6 +561,8 @@ def sample_height(texture_table, t: int, uv: np.ndarray) -> np.ndarray:
     uv = np.ascontiguousarray(uv, dtype=np.float32)
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv must be (N, 2), got {uv.shape}")
+    from ..textures.sampling import sample_many  # numba: imported only when sampling
+
     out = np.empty((uv.shape[0], 4), dtype=np.float32)
     sample_many(texture_table.data, texture_table.info, int(t), uv, out)
     return out[:, 0].copy()

@@ -63,6 +63,31 @@ def _checked_world_from_object(obj, key: str) -> np.ndarray:
     return m
 
 
+def object_world_mesh(scene: Scene, i: int, cache: dict | None = None) -> Mesh:
+    """Object ``i`` of the scene as a world-space mesh, before any displacement; ``cache``
+    (path -> Mesh) shares mesh files between objects."""
+    obj = scene.objects[i]
+    key = f"objects[{i}]"
+    if (obj.mesh is None) == (obj.file is None):
+        raise SceneError("give exactly one of 'mesh' and 'file'", key=key)
+    if obj.material not in scene.materials:
+        known = ", ".join(repr(m) for m in scene.materials) or "none defined"
+        raise SceneError(f"unknown material {obj.material!r} (known: {known})",
+                         key=f"{key}.material")
+    if obj.mesh is not None:
+        mesh = build_primitive(obj, key)
+    else:
+        cache = {} if cache is None else cache
+        if obj.file not in cache:
+            try:
+                cache[obj.file] = load_mesh_file(obj.file)
+            except SceneError as e:
+                raise type(e)(e.message, file=e.file, key=f"{key}.file", line=e.line,
+                              column=e.column) from None
+        mesh = cache[obj.file]
+    return transform_mesh(mesh, _checked_world_from_object(obj, key))
+
+
 def build_scene_geometry(scene: Scene, modify=None) -> SceneGeometry:
     """World-space geometry of all objects; mesh files are loaded once per path.
 
@@ -75,24 +100,7 @@ def build_scene_geometry(scene: Scene, modify=None) -> SceneGeometry:
     meshes: list[Mesh] = []
     tri_material = []
     for i, obj in enumerate(scene.objects):
-        key = f"objects[{i}]"
-        if (obj.mesh is None) == (obj.file is None):
-            raise SceneError("give exactly one of 'mesh' and 'file'", key=key)
-        if obj.material not in material_index:
-            known = ", ".join(repr(m) for m in scene.materials) or "none defined"
-            raise SceneError(f"unknown material {obj.material!r} (known: {known})",
-                             key=f"{key}.material")
-        if obj.mesh is not None:
-            mesh = build_primitive(obj, key)
-        else:
-            if obj.file not in cache:
-                try:
-                    cache[obj.file] = load_mesh_file(obj.file)
-                except SceneError as e:
-                    raise type(e)(e.message, file=e.file, key=f"{key}.file", line=e.line,
-                                  column=e.column) from None
-            mesh = cache[obj.file]
-        world = transform_mesh(mesh, _checked_world_from_object(obj, key))
+        world = object_world_mesh(scene, i, cache)
         if modify is not None:
             world = modify(i, obj, world)
         meshes.append(world)
