@@ -68,15 +68,25 @@ def differing_pixels(a, b) -> int:
     return int(np.count_nonzero(np.any(ra != rb, axis=2)))
 
 
-def row(name, value, unit, target, ok_if_le=True):
-    ok = value <= target if ok_if_le else value >= target
+ROWS: list[tuple[str, str, float, str, float, bool]] = []  # (section, name, value, unit, target, met)
+_SECTION = [""]
+
+
+def section(title):
+    _SECTION[0] = title
+    print(title)
+
+
+def row(name, value, unit, target):
+    ok = value <= target
+    ROWS.append((_SECTION[0], name, value, unit, target, ok))
     print(f"  {name:<58} {value:9.2f} {unit:<6} target <= {target:g} {unit:<6} "
           f"{'met' if ok else 'MISSED'}")
     return ok
 
 
 def core(repeats):
-    print("issue 2, core (example scene, 1280x720, one directional light, no shadows)")
+    section("issue 2, core (example scene, 1280x720, one directional light, no shadows)")
     s1, s4 = example(1), example(4)
     st = interleaved({"s1": s1, "s4": s4}, repeats)
     tris = st["s1"][0]["triangles"]
@@ -93,7 +103,7 @@ def core(repeats):
 
 
 def filtering(repeats):
-    print("issue 4, filtering (example floor with the 512^2 brick photo, uv x8: minified)")
+    section("issue 4, filtering (example floor with the 512^2 brick photo, uv x8: minified)")
     brick = str(ROOT / "scenes" / "assets" / "brick.png")
     scenes = {}
     for f in ("bilinear", "trilinear", "anisotropic"):
@@ -109,7 +119,7 @@ def filtering(repeats):
 
 
 def shadows(repeats):
-    print("issue 5, shadows (example scene, directional light, 2048^2 map)")
+    section("issue 5, shadows (example scene, directional light, 2048^2 map)")
     none = example(1)
     pcf = example(1, shadow={"technique": "pcf", "kernel": 5, "resolution": 2048})
     st = interleaved({"none": none, "pcf": pcf}, repeats)
@@ -121,21 +131,32 @@ def shadows(repeats):
 
 
 def envmap(repeats):
-    print("issue 6, environment (envmap_latlong scene, 1280x720, 1 sample)")
-    scene = ROOT / "scenes" / "envmap_latlong.toml"
-    base = {"render.samples": 1, "render.width": 1280, "render.height": 720, "render.aovs": []}
-    with_env = texrender.load_scene(scene, base)
-    without = texrender.load_scene(scene, dict(base, **{
-        f"materials.{m}.reflect": None for m, mat in with_env.materials.items()
-        if mat.reflect is not None and mat.reflect.roughness == 0.0}))
+    section("issue 6, environment (a mirror sphere in the courtyard lat-long map, 1280x720, "
+            "1 sample, no lights)")
+    from texrender.scene import parse_scene
+
+    def mirror(reflect):
+        material = {"albedo": [0.0, 0.0, 0.0]}
+        if reflect:
+            material["reflect"] = {"strength": 1.0}
+        return parse_scene({
+            "render": {"width": 1280, "height": 720, "samples": 1},
+            "camera": {"eye": [0.0, 0.0, 3.2], "look_at": [0.0, 0.0, 0.0], "fov": 40.0},
+            "environment": {"file": str(ROOT / "scenes/assets/env/courtyard.exr")},
+            "materials": {"m": material},
+            "objects": [{"mesh": "sphere", "radius": 1.0, "segments": [96, 48],
+                         "material": "m"}]})
+
+    with_env, without = mirror(True), mirror(False)
     st = interleaved({"env": with_env, "plain": without}, repeats)
     px = differing_pixels(with_env, without)
     extra = (med(st["env"], "shade") - med(st["plain"], "shade")) * 1e6 / max(px, 1)
-    row(f"mirror lookup, added shading time per reflective pixel ({px} px)", extra, "ns", 15)
+    row(f"mirror reflection, added shading time per reflective pixel ({px} px)", extra, "ns",
+        15)
 
 
 def process_figures():
-    print("issue 2, process figures (scenes/showcase.toml, 1280x720)")
+    section("issue 2, process figures (scenes/showcase.toml, 1280x720)")
     exe = Path(sys.executable).with_name("texrender")
     with tempfile.TemporaryDirectory() as out:
         cmd = [str(exe), str(ROOT / "scenes" / "showcase.toml"), "-o", f"{out}/s.exr", "-q"]
@@ -158,6 +179,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--cold", action="store_true", help="also process start and cold compile")
     ap.add_argument("--only", choices=("core", "filtering", "shadows", "envmap"))
+    ap.add_argument("--doc", type=Path, help="also write the table as Markdown (e.g. "
+                    "docs/speed-targets.md)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT / "bench"))
     import numba
@@ -169,6 +192,37 @@ def main():
             fn(args.repeats)
     if args.cold:
         process_figures()
+    if args.doc:
+        write_doc(args.doc, args)
+
+
+def write_doc(path: Path, args) -> None:
+    import platform
+
+    import numba
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    lines = ["# Speed targets: measured", "",
+             "Generated by `.venv/bin/python bench/bench_targets.py --cold --doc "
+             "docs/speed-targets.md`; do not edit by hand.", "",
+             f"Machine: {cpu}, {os.cpu_count()} CPUs, numba {numba.__version__}, "
+             f"{numba.config.NUMBA_NUM_THREADS} threads; median of {args.repeats} renders "
+             "(interleaved variants, one process, warm cache). Shared VMs are noisy: +-15 %.",
+             "", "| issue / setting | figure | measured | target | |", "|---|---|---|---|---|"]
+    for sec, name, value, unit, target, ok in ROWS:
+        lines.append(f"| {sec} | {name} | {value:.2f} {unit} | <= {target:g} {unit} | "
+                     f"{'met' if ok else '**missed**'} |")
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
