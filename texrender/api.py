@@ -14,6 +14,7 @@ Importing texrender is cheap; numba and the kernels load on the first ``render``
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,21 +31,28 @@ def load_scene(path, overrides=None) -> Scene:
     return _load_scene(path, overrides)
 
 
-def with_aovs(scene: Scene, names) -> Scene:
-    """The scene with extra AOV outputs (unknown names are a UsageError with a suggestion)."""
+def check_aov_names(names) -> None:
+    """UsageError, with a suggestion, for the first name that is not an AOV."""
     import difflib
-    from dataclasses import replace
 
     from texrender.errors import UsageError
     from texrender.scene.model import AOV_NAMES
 
-    aovs = list(scene.render.aovs)
     for name in names:
         if name not in AOV_NAMES:
             close = difflib.get_close_matches(name, AOV_NAMES, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
             raise UsageError(f"--aov {name!r}: unknown AOV; {hint}"
                              f"allowed: {', '.join(AOV_NAMES)}")
+
+
+def with_aovs(scene: Scene, names) -> Scene:
+    """The scene with extra AOV outputs (unknown names are a UsageError with a suggestion)."""
+    from dataclasses import replace
+
+    check_aov_names(names)
+    aovs = list(scene.render.aovs)
+    for name in names:
         if name not in aovs:
             aovs.append(name)
     return replace(scene, render=replace(scene.render, aovs=tuple(aovs)))
@@ -52,7 +60,27 @@ def with_aovs(scene: Scene, names) -> Scene:
 
 def plan(scene: Scene) -> Plan:
     """The passes, textures and buffers ``render`` will use for this scene."""
-    return make_plan(scene)
+    with _naming_the_scene(scene):
+        return make_plan(scene)
+
+
+@contextmanager
+def _naming_the_scene(scene: Scene):
+    """Scene errors raised while planning or rendering name the scene file first: a key path
+    alone (``objects[0].segments``) gets the file; an error about another file (a mesh's
+    ``cube.obj:12``) keeps that file and line after the key path."""
+    from texrender.errors import SceneError
+
+    try:
+        yield
+    except SceneError as err:
+        if scene.path is None or err.file == str(scene.path):
+            raise
+        message = err.message
+        if err.file is not None:
+            where = err.file + (f":{err.line}" if err.line is not None else "")
+            message = f"{where}: {message}"
+        raise type(err)(message, file=scene.path, key=err.key) from None
 
 
 @dataclass
@@ -93,4 +121,5 @@ def render(scene: Scene, threads: int | None = None, progress=None) -> RenderRes
     with each pass name as it starts."""
     from texrender import pipeline
 
-    return pipeline.run(scene, make_plan(scene), threads=threads, progress=progress)
+    with _naming_the_scene(scene):
+        return pipeline.run(scene, make_plan(scene), threads=threads, progress=progress)

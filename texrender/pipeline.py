@@ -16,7 +16,7 @@ from texrender.geometry import build_scene_geometry
 from texrender.jit import set_threads
 from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
-from texrender.scene.model import Scene
+from texrender.scene.model import Material, Scene
 from texrender.shading import shadows, tables
 from texrender.shading.kernel import shade_kernel
 from texrender.textures import load_scene_textures
@@ -150,7 +150,10 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
                tables.environment_params(e))
 
     with timer("shade"):
-        materials = [scene.materials[name] for name in geom.material_names]
+        # Materials no object uses get a plain stand-in: their textures were not loaded (the
+        # plan loads only what is used) and no triangle reads them.
+        materials = [scene.materials[name] if name in plan.materials else Material(name=name)
+                     for name in geom.material_names]
         mats = tables.material_tables(materials, texture_table.index)
         lights = tables.light_table(scene.lights)
         params = tables.render_params(scene.render)

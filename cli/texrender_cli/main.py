@@ -14,8 +14,7 @@ from pathlib import Path
 import click
 
 from texrender import api
-from texrender.errors import RenderError, TexrenderError, UsageError
-from texrender.output import check_writable
+from texrender.errors import TexrenderError, UsageError
 from texrender_cli.diff import diff_command
 from texrender_cli.envmap import envmap_group
 from texrender_cli.golden_cmd import golden_group
@@ -64,24 +63,6 @@ def _overrides(sets, size, samples) -> list:
     return overrides
 
 
-def _make_parent(path: Path) -> None:
-    """Create the output's directory (as `-o out/{stem}.exr` users expect)."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise UsageError(f"cannot create the directory of {path}: {err.strerror}")
-
-
-def _output_paths(templates, scene_path: Path, many: bool) -> list[Path]:
-    paths = []
-    for t in templates:
-        if many and "{stem}" not in t:
-            raise UsageError(f"-o {t!r}: rendering several scenes needs '{{stem}}' in the "
-                             "output name, e.g. -o 'out/{stem}.exr'")
-        paths.append(Path(t.format(stem=scene_path.stem)))
-    return paths
-
-
 @click.group(cls=_DefaultGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="texrender")
 def cli():
@@ -111,73 +92,127 @@ def cli():
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a scene key with a TOML value: --set lights[0].intensity=5")
 @click.option("--stats", is_flag=True, help="Print per-pass times and counts as JSON.")
-@click.option("--threads", type=click.IntRange(1, None), help="Worker threads.")
+@click.option("--threads", type=click.IntRange(1, None),
+              help="Worker threads per render (default: all cores, shared out by --jobs).")
 @click.option("--float", "full_float", is_flag=True, help="Write 32-bit float EXR (default half).")
+@click.option("--skip-existing", is_flag=True,
+              help="Skip scenes whose outputs all exist and are newer than the scene file and "
+                   "every file it references (textures, meshes, environment).")
+@click.option("-j", "--jobs", "jobs_n", type=click.IntRange(1, None), default=1,
+              show_default=True, help="Render this many scenes at once, in separate processes.")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Render on a Dask distributed cluster, e.g. tcp://host:8786 (needs "
+                   "pip install 'texrender[dask]').")
+@click.option("--progress/--no-progress", "progress_lines", default=None,
+              help="Pass-by-pass progress on stderr (default: only on a terminal); off a "
+                   "terminal it is one line per pass.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress or warnings on stderr.")
 def render_command(scenes, outputs, aovs, size, samples, sets, stats, threads, full_float,
-                   quiet):
-    """Render SCENES (TOML files) to images."""
+                   skip_existing, jobs_n, scheduler, progress_lines, quiet):
+    """Render SCENES (TOML files) to images.
+
+    \b
+    Exit codes: 0 every scene rendered (or skipped as up to date); 2 a scene or usage error
+    (the message names the file and the key path); 1 a render failure; 130 interrupted
+    (Ctrl-C), 143 terminated (SIGTERM). A batch renders every scene it can, then lists
+    every failure and exits with the largest failure's code.
+    """
+    from texrender import batch
+
+    with batch.terminate_on_sigterm():
+        try:
+            _render_batch(batch, scenes, outputs, aovs, size, samples, sets, stats, threads,
+                          full_float, skip_existing, jobs_n, scheduler, progress_lines, quiet)
+        except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: temp files are already gone
+            click.echo("\r\x1b[K" if sys.stderr.isatty() else "", err=True, nl=False)
+            what = "terminated" if isinstance(err, batch.Terminated) else "interrupted"
+            click.echo(f"texrender: {what}; outputs written so far are complete, nothing "
+                       "partial was left", err=True)
+            sys.exit(batch.interrupt_exit_code(err))
+
+
+def _render_batch(batch, scenes, outputs, aovs, size, samples, sets, stats, threads,
+                  full_float, skip_existing, jobs_n, scheduler, progress_lines, quiet):
     try:
         size_wh = _parse_size(size)
-        overrides = _overrides(sets, size_wh, samples)
-        many = len(scenes) > 1
-        jobs = []
-        for scene_path in scenes:
-            outs = _output_paths(outputs, scene_path, many)
-            for p in outs:
-                _make_parent(p)
-                check_writable(p)
-            jobs.append((scene_path, outs))
+        options = batch.BatchOptions(overrides=tuple(_overrides(sets, size_wh, samples)),
+                                     aovs=tuple(aovs), threads=threads, half=not full_float,
+                                     skip_existing=skip_existing)
+        api.check_aov_names(aovs)
+        jobs = batch.make_jobs(scenes, outputs)  # every output checked before any render
     except TexrenderError as err:
         _fail(err)
+    many = len(jobs) > 1
+    parallel = jobs_n > 1 or scheduler is not None
+    tty = sys.stderr.isatty()
+    live = not quiet and (tty if progress_lines is None else progress_lines)
 
-    failures = []
-    show_progress = not quiet and sys.stderr.isatty()
-    for number, (scene_path, outs) in enumerate(jobs, 1):
-        prefix = f"[{number}/{len(jobs)}] " if many else ""
-        try:
-            scene = api.load_scene(scene_path, overrides)
-            if aovs:
-                scene = api.with_aovs(scene, aovs)
-            if not quiet:
-                for w in api.plan(scene).warnings:
-                    click.echo(f"texrender: warning: {scene_path}: {w}", err=True)
+    def prefix(i):
+        return f"[{i + 1}/{len(jobs)}] " if many else ""
 
-            def progress(name, _p=scene_path, _prefix=prefix):
-                # One status line on a terminal: which scene of the batch, which pass.
-                if show_progress:
-                    click.echo(f"\r\x1b[K{_prefix}{_p.name}: {name}...", err=True, nl=False)
+    def on_event(kind, i, job, payload):
+        name = job.scene.name
+        if kind == "pass" and live:
+            if tty:  # one status line: which scene of the batch, which pass
+                click.echo(f"\r\x1b[K{prefix(i)}{name}: {payload}...", err=True, nl=False)
+            else:
+                click.echo(f"texrender: {prefix(i)}{name}: {payload}", err=True)
+        elif kind == "warning" and not quiet:
+            _clear_line(live and tty)
+            click.echo(f"texrender: warning: {job.scene}: {payload}", err=True)
+        elif kind == "done":
+            _report_done(payload, prefix(i), many, quiet, live and tty, stats, parallel)
 
-            result = api.render(scene, threads=threads, progress=progress)
-            progress("write")
-            for out in outs:
-                result.save(out, half=not full_float)
-            if show_progress:
-                click.echo("\r\x1b[K", err=True, nl=False)
-            if not quiet:
-                for path in result.outputs:
-                    click.echo(f"wrote {path}", err=True)
-            if stats:
-                click.echo(json.dumps({"scene": str(scene_path), **result.stats}))
-        except TexrenderError as err:
-            if not many:
-                _fail(err)
-            failures.append((scene_path, err))
-            click.echo(f"texrender: error: {err}", err=True)
-        except KeyboardInterrupt:
-            click.echo("texrender: interrupted", err=True)
-            sys.exit(130)
-        except Exception as err:  # a bug, not bad input: say so, keep going in a batch
-            wrapped = RenderError(f"render failed: {type(err).__name__}: {err}")
-            if not many:
-                _fail(wrapped)
-            failures.append((scene_path, wrapped))
-            click.echo(f"texrender: error: {scene_path}: {wrapped}", err=True)
+    try:
+        report = batch.run_batch(jobs, options, workers=jobs_n, scheduler=scheduler,
+                                 on_event=on_event)
+    except TexrenderError as err:
+        _fail(err)
+    failures = report.failures
+    if not many:
+        if failures:
+            click.echo(f"texrender: error: {failures[0].error}", err=True)
+            sys.exit(failures[0].exit_code)
+        return
+    if not quiet:
+        click.echo(f"texrender: {len(report.rendered)} rendered, {len(report.skipped)} "
+                   f"skipped (up to date), {len(failures)} failed, of {len(jobs)} scene(s)",
+                   err=True)
     if failures:
         click.echo(f"texrender: {len(failures)} of {len(jobs)} scene(s) failed:", err=True)
-        for scene_path, err in failures:
-            click.echo(f"  {scene_path}: {err}", err=True)
-        sys.exit(max(getattr(e, "exit_code", 1) for _, e in failures))
+        for r in failures:
+            where = "" if r.error.startswith(str(r.scene)) else f"{r.scene}: "
+            click.echo(f"  {where}{r.error}", err=True)
+        sys.exit(report.exit_code)
+
+
+def _clear_line(on: bool) -> None:
+    if on:
+        click.echo("\r\x1b[K", err=True, nl=False)
+
+
+def _report_done(result, prefix: str, many: bool, quiet: bool, status_line: bool, stats: bool,
+                 parallel: bool) -> None:
+    _clear_line(status_line)
+    name = result.scene.name
+    if parallel and not quiet:  # warnings of other processes arrive with their result
+        for w in result.warnings:
+            click.echo(f"texrender: warning: {result.scene}: {w}", err=True)
+    if result.status == "failed":
+        if many:
+            click.echo(f"texrender: {prefix}{name}: error: {result.error}", err=True)
+        return
+    if not quiet:
+        if result.status == "skipped":
+            click.echo(f"texrender: {prefix}{name}: skipped, outputs are up to date", err=True)
+        else:
+            for path in result.outputs:
+                click.echo(f"wrote {path}", err=True)
+            if many:
+                click.echo(f"texrender: {prefix}{name}: rendered in {result.seconds:.1f} s",
+                           err=True)
+    if stats and result.stats is not None:
+        click.echo(json.dumps({"scene": str(result.scene), **result.stats}))
 
 
 @cli.command("plan")

@@ -233,9 +233,14 @@ def _segments(obj: Object, key: str) -> tuple[int, int]:
         raise SceneError(f"{obj.mesh} segments must be [around, along] with at least "
                          f"{list(low)}, got {list(seg)}", key=f"{key}.segments")
     if 2 * seg[0] * seg[1] > MAX_PRIMITIVE_TRIANGLES:
-        raise ResourceLimitError(f"{obj.mesh} segments {list(seg)} would make "
-                                 f"{2 * seg[0] * seg[1]} triangles (limit "
-                                 f"{MAX_PRIMITIVE_TRIANGLES})", key=f"{key}.segments")
+        triangles = 2 * seg[0] * seg[1]
+        # A grid of (a + 1) x (b + 1) vertices: float32 position, normal, uv, tangent (48 bytes)
+        # and 12 bytes of int32 indices per triangle.
+        need = (seg[0] + 1) * (seg[1] + 1) * 48 + triangles * 12
+        raise ResourceLimitError(f"{obj.mesh} segments {list(seg)} would make {triangles} "
+                                 f"triangles, about {need / 2**30:.1f} GiB of vertex and index "
+                                 f"data (limit {MAX_PRIMITIVE_TRIANGLES} triangles)",
+                                 key=f"{key}.segments")
     return seg
 
 

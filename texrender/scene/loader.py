@@ -61,6 +61,8 @@ MAX_IMAGE_SAMPLES = 2**28
 BYTES_PER_SAMPLE = 24  # visibility (id + depth) plus accumulated colour, per sample
 MAX_TEXTURE_SIDE = 16384
 BYTES_PER_TEXEL = 12  # float32 RGB
+MAX_ENVIRONMENT_SIDE = 32768  # a 32k x 16k lat-long HDR is the largest in common use
+FACE_NAMES = ("px", "nx", "py", "ny", "pz", "nz")  # an environment path's {face}
 
 DEFAULT_MATERIAL = Material(name="default")
 
@@ -132,6 +134,16 @@ def parse_scene(data: Mapping, path: str | os.PathLike | None = None) -> Scene:
             raise ctx.error("environment.file", "missing required key 'file'")
         if "{face}" not in str(env.file):
             _require_file(env.file, "environment.file", ctx)
+            _check_image_size(env.file, "environment.file", MAX_ENVIRONMENT_SIDE, ctx)
+        else:
+            for face in FACE_NAMES:
+                face_file = Path(str(env.file).replace("{face}", face))
+                if face_file.is_file():
+                    _check_image_size(face_file, "environment.file", MAX_ENVIRONMENT_SIDE,
+                                      ctx)
+        if env.mapping == "sphere" and env.rotate != 0.0:
+            raise ctx.error("environment.rotate", "rotate does not apply to a sphere map: it "
+                                                  "is fixed to the camera")
         if (env.box_min is None) != (env.box_max is None):
             raise ctx.error("environment.box_max" if env.box_max is None else
                             "environment.box_min", "give both box_min and box_max")
@@ -207,6 +219,8 @@ def _check_texture(texture: Texture, raw: Mapping, ctx: Context) -> None:
             raise ctx.error(child_key(key, "synth.window"), "must be odd, got "
                             f"{texture.synth.window}")
         _require_file(texture.synth.sample, child_key(key, "synth.sample"), ctx)
+        _check_image_size(texture.synth.sample, child_key(key, "synth.sample"),
+                          MAX_TEXTURE_SIDE, ctx)
         return
     if texture.file is not None and texture.procedural is not None:
         raise ctx.error(key, "has both 'file' and 'procedural'; choose one")
@@ -219,6 +233,7 @@ def _check_texture(texture: Texture, raw: Mapping, ctx: Context) -> None:
                 raise ctx.error(child_key(key, name), "only applies to procedural textures "
                                                       "(this one reads a file)")
         _require_file(texture.file, child_key(key, "file"), ctx)
+        _check_image_size(texture.file, child_key(key, "file"), MAX_TEXTURE_SIDE, ctx)
         return
     w, h = texture.size
     if max(w, h) > MAX_TEXTURE_SIDE:
@@ -226,6 +241,29 @@ def _check_texture(texture: Texture, raw: Mapping, ctx: Context) -> None:
             f"{w} x {h} texels is above the limit of {MAX_TEXTURE_SIDE} per side; it would need "
             f"{_bytes(w * h * BYTES_PER_TEXEL)} at {BYTES_PER_TEXEL} bytes per texel",
             file=ctx.file, key=child_key(key, "size"))
+
+
+def _check_image_size(path: Path, key: str, limit: int, ctx: Context) -> None:
+    """Refuse an image whose header declares more than ``limit`` pixels per side, before its
+    texels are read (a corrupt or hostile header would otherwise allocate them). Only the
+    header is read; an image that cannot be opened is left to the texture reader, whose
+    message says why."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        oiio.geterror()  # clear it: the reader reports the problem in context
+        return
+    try:
+        spec = inp.spec()
+        w, h, c = spec.width, spec.height, spec.nchannels
+    finally:
+        inp.close()
+    if max(w, h) > limit:
+        raise ResourceLimitError(
+            f"{path} is {w} x {h} pixels, above the limit of {limit} per side; reading it "
+            f"would need {_bytes(w * h * c * 4)} as float32 texels ({c} channel(s)), before "
+            "MIP levels", file=ctx.file, key=key)
 
 
 def _dangling(kind: str, name: str, known, key: str, ctx: Context) -> SceneError:
@@ -294,7 +332,29 @@ def _check_lights(lights: tuple[Light, ...], raw_lights, ctx: Context) -> tuple[
                                                     f"(also used by {seen[light.name]})")
         seen[light.name] = key
         out.append(light)
+    _check_shadow_budget(out, ctx)
     return tuple(out)
+
+
+def _check_shadow_budget(lights: list[Light], ctx: Context) -> None:
+    """Refuse shadow maps that would need more than the renderer's budget, naming the light
+    with the largest maps, before anything is allocated."""
+    from texrender.shading.shadows import MAX_SHADOW_BYTES, map_bytes
+
+    sizes = [map_bytes(light) for light in lights]
+    total = sum(sizes)
+    if total <= MAX_SHADOW_BYTES:
+        return
+    i = max(range(len(sizes)), key=sizes.__getitem__)
+    light = lights[i]
+    res = light.shadow.resolution
+    faces = 6 if light.type == "point" else 1
+    channels = 2 if light.shadow.technique == "vsm" else 1
+    raise ResourceLimitError(
+        f"the shadow maps would need {_bytes(total)}, above the limit of "
+        f"{_bytes(MAX_SHADOW_BYTES)}; light {light.name!r} alone needs {_bytes(sizes[i])} "
+        f"({res} x {res} texels x {faces} face(s) x {channels} channel(s) x 4 bytes): lower "
+        "its resolution", file=ctx.file, key=f"{index_key('lights', i)}.shadow.resolution")
 
 
 def _check_mesh_params(obj: Object, key: str, ctx: Context) -> dict[str, Any]:

@@ -369,9 +369,20 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     nx_, ny_, nz_ = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
     nn = _dot(nx_, ny_, nz_, nx_, ny_, nz_)
     dn = _dot(dx, dy, dz, nx_, ny_, nz_)
-    if not (0.0 < nn < 1e300) or not (-1e300 < dn < 1e300) or dn == 0.0:
+    # A miss (depth -1: the caller drops the sample's coverage): a degenerate triangle, or
+    # one seen exactly edge-on -- the ray parallel to its plane, or (perspective) the eye in
+    # its plane -- to 1e-7, the relative precision of float32 vertex positions. Snapping
+    # turns such a triangle into a 1/256-pixel sliver that the rasterizer may still cover.
+    ex = p0x - ox
+    ey = p0y - oy
+    ez = p0z - oz
+    dist = _dot(ex, ey, ez, nx_, ny_, nz_)
+    scale_n = math.sqrt(nn) if 0.0 < nn < 1e300 else 0.0
+    if (not (0.0 < nn < 1e300) or not (-1e300 < dn < 1e300)
+            or not abs(dn) > 1e-7 * scale_n * math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+            or not abs(dist) > 1e-7 * scale_n * math.sqrt(_dot(ex, ey, ez, ex, ey, ez))):
         z = np.float32(0.0)
-        return z, z, z, z, z, z, z, z, z, z, z, z, z, z, z
+        return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z
     inv_nn = 1.0 / nn
     inv_dn = 1.0 / dn
     a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
@@ -431,7 +442,10 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
         qx += bk * (px - dd * mx)
         qy += bk * (py - dd * my)
         qz += bk * (pz - dd * mz)
-    if (qx - px) * nx + (qy - py) * ny + (qz - pz) * nz <= 0.0:
+    # "Outwards" is towards the side the camera sees: seen from a concave side (inside a
+    # sphere) the smooth surface lies behind the facet, and lookups from there self-shadow.
+    seen = 1.0 if gx * vx + gy * vy + gz * vz >= 0.0 else -1.0
+    if ((qx - px) * nx + (qy - py) * ny + (qz - pz) * nz) * seen <= 0.0:
         qx = px
         qy = py
         qz = pz
@@ -461,9 +475,13 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
         if mat_f[m, T.MAT_NORMAL_DIRECTX] != 0.0:
             my = -my
         mz = 2.0 * cb - 1.0
-        nx, ny, nz = _normalize(mx * tax + my * bbx + mz * nx, mx * tay + my * bby + mz * ny,
-                                mx * taz + my * bbz + mz * nz, nx, ny, nz)
-        bumped = True
+        # A texel at (0.5, 0.5, 0.5) encodes no direction (filtering leaves ~1e-7 of it):
+        # below length 1e-3 (1/8 of an 8-bit code step) keep the unperturbed normal.
+        if mx * mx + my * my + mz * mz > 1e-6:
+            nx, ny, nz = _normalize(mx * tax + my * bbx + mz * nx,
+                                    mx * tay + my * bby + mz * ny,
+                                    mx * taz + my * bbz + mz * nz, nx, ny, nz)
+            bumped = True
     k = mat_i[m, T.MATI_BUMP]
     if k >= 0:
         tu, tv, dudx, dudy, dvdx, dvdy = _binding_uv(bind_i, bind_f, k, uvs, i0, i1, i2, b1,
@@ -754,6 +772,8 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 f = _fragment(rays, x + offsets[s, 0], y + offsets[s, 1], tri, geom, mats,
                               lights, tex, params, row_shadow, want_shadow, shadow_acc,
                               test_acc, w, extra, extra_acc, env)
+                if f[3] < np.float32(0.0):
+                    continue  # edge-on or degenerate: the samples see past it
                 r += w * f[0]
                 g += w * f[1]
                 b += w * f[2]

@@ -103,3 +103,77 @@ def bounds_in(view: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     hi = np.empty((chunks, 3), dtype=np.float64)
     _bounds_chunks(points, np.ascontiguousarray(view, dtype=np.float64), lo, hi)
     return lo.min(axis=0), hi.max(axis=0)
+
+
+@kernel
+def _window_max_z(pts, n, buf, x0, x1, y0, y1):
+    """Largest z of the polygon pts[:n] (rows x, y, z) clipped to x0 <= x <= x1, y0 <= y <= y1
+    (Sutherland-Hodgman, ping-ponging between pts and buf); -inf when nothing is left."""
+    src = pts
+    dst = buf
+    for plane in range(4):
+        m = 0
+        for i in range(n):
+            j = (i + 1) % n
+            if plane == 0:
+                da = src[i, 0] - x0
+                db = src[j, 0] - x0
+            elif plane == 1:
+                da = x1 - src[i, 0]
+                db = x1 - src[j, 0]
+            elif plane == 2:
+                da = src[i, 1] - y0
+                db = src[j, 1] - y0
+            else:
+                da = y1 - src[i, 1]
+                db = y1 - src[j, 1]
+            if da >= 0.0:
+                for a in range(3):
+                    dst[m, a] = src[i, a]
+                m += 1
+            if (da >= 0.0) != (db >= 0.0):
+                t = da / (da - db)
+                for a in range(3):
+                    dst[m, a] = src[i, a] + t * (src[j, a] - src[i, a])
+                m += 1
+        n = m
+        src, dst = dst, src
+        if n == 0:
+            return -np.inf
+    z = -np.inf
+    for i in range(n):
+        z = max(z, src[i, 2])
+    return z
+
+
+@parallel_kernel
+def _casters_max_z(positions, indices, m, x0, x1, y0, y1, out):
+    n_tris = indices.shape[0]
+    chunks = out.shape[0]
+    for c in prange(chunks):
+        pts = np.empty((8, 3), dtype=np.float64)  # a triangle clipped by 4 planes: <= 7
+        buf = np.empty((8, 3), dtype=np.float64)
+        best = -np.inf
+        for t in range(c * _CHUNK, min((c + 1) * _CHUNK, n_tris)):
+            for k in range(3):
+                v = indices[t, k]
+                px = np.float64(positions[v, 0])
+                py = np.float64(positions[v, 1])
+                pz = np.float64(positions[v, 2])
+                for a in range(3):
+                    pts[k, a] = m[a, 0] * px + m[a, 1] * py + m[a, 2] * pz + m[a, 3]
+            best = max(best, _window_max_z(pts, 3, buf, x0, x1, y0, y1))
+        out[c] = best
+
+
+def casters_max_z(positions, indices, view, x0, x1, y0, y1) -> float:
+    """The largest view-space z of the triangles over the window [x0, x1] x [y0, y1] of
+    ``view`` (a light's camera looks down -z: the caster nearest the light); -inf if none."""
+    indices = np.ascontiguousarray(indices, dtype=np.int64).reshape(-1, 3)
+    if indices.shape[0] == 0:
+        return -np.inf
+    out = np.empty(-(-indices.shape[0] // _CHUNK), dtype=np.float64)
+    _casters_max_z(np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3), indices,
+                   np.ascontiguousarray(view, dtype=np.float64), float(x0), float(x1),
+                   float(y0), float(y1), out)
+    return float(out.max())

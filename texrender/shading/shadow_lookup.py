@@ -24,7 +24,8 @@ import numpy as np
 from texrender.jit import inline_kernel, kernel
 from texrender.shading import shadows as S
 
-_GRAZING = 0.05    # smallest |cos| between receiver normal and tap ray used for predictions
+_GRAZING = 1e-3    # smallest |cos| between receiver normal and tap ray used for predictions:
+                   # 0.06 degrees from edge-on, where a flat floor's plane is still exact
 _REL_EPS = 4e-7    # float32 depth storage: relative rounding of stored depths (2 ulp)
 _MAX_SEARCH = 32   # pcss: blocker search radius cap, texels
 _MAX_PENUMBRA = 64.0  # pcss: penumbra width cap, texels

@@ -134,8 +134,13 @@ def _box_corners(bounds: np.ndarray) -> np.ndarray:
 
 
 def _fit_directional(light, receivers: np.ndarray, scene_bounds: np.ndarray, res: int,
-                     margin_texels: float, warnings: list[str]):
-    """(camera_from_world, half_width, near, far) of a directional light's shadow camera."""
+                     margin_texels: float, warnings: list[str], geom=None):
+    """(camera_from_world, half_width, near, far) of a directional light's shadow camera.
+
+    The window is fitted to the visible receivers; its depth range runs from the farthest
+    receiver to the nearest caster *over the window* (``geom``'s triangles clipped to it), so
+    geometry far outside the window (a huge floor) cannot stretch the range and cost depth
+    precision. Without ``geom`` the scene's bounding box bounds the casters."""
     d, view = _light_basis(light.direction)
     rlo, rhi = _bounds_in(view, receivers)
     clo, chi = _bounds_in(view, _box_corners(scene_bounds))
@@ -154,6 +159,12 @@ def _fit_directional(light, receivers: np.ndarray, scene_bounds: np.ndarray, res
     centre = np.round(centre / texel) * texel  # texel-snapped: edges do not swim
     # View space looks down -z: depth = -z. Casters can sit anywhere towards the light.
     near_z = chi[2]                  # the nearest caster (largest z)
+    if geom is not None and geom.triangle_count:
+        from texrender.shading.receivers import casters_max_z  # numba: only when fitting
+
+        over = casters_max_z(geom.positions, geom.indices, view, centre[0] - half,
+                             centre[0] + half, centre[1] - half, centre[1] + half)
+        near_z = min(near_z, max(over, rhi[2]))
     far_z = rlo[2]                   # the farthest receiver (smallest z)
     span = max(near_z - far_z, 1e-6 * (1.0 + abs(near_z)))
     pad = 0.01 * span + 1e-6 * (1.0 + abs(near_z))  # keep casters off the clip planes
@@ -280,7 +291,7 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
         with timer(f"shadow:{light.name}"):
             if light.type == "directional":
                 view, half, near, far = _fit_directional(light, receivers, geom.bounds, res,
-                                                         margin, setup.warnings)
+                                                         margin, setup.warnings, geom)
                 proj = orthographic(2.0 * half, 1.0, near, far)
                 views, ortho, scale = [view], True, half
             else:
