@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -655,3 +657,14 @@ def test_plan_warns_when_a_stopped_simulation_may_exceed_the_hard_limit(monkeypa
     assert w == (f"object 'ball': max_edge_pixels = 1 may make up to ~{t.triangles} triangles "
                  f"({t.bytes / 2**20:.1f} MiB), more than max_triangles = {limit}; "
                  "tessellation stops with an error if it does")
+
+
+def test_max_triangles_has_a_ceiling():
+    """A typo'd budget cannot ask for terabytes: the key's range stops at 2^26 triangles."""
+    import texrender
+    from texrender.errors import SceneError
+
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "displacement.toml"
+    with pytest.raises(SceneError, match=r"materials\.wall\.displacement\.max_triangles: must "
+                       r"be >= 1 and <= 6\.71089e\+07"):
+        texrender.load_scene(scene, {"materials.wall.displacement.max_triangles": 10**12})

@@ -168,8 +168,10 @@ class Displacement:
     subdivisions: int | None = fld(None, "uniform 1-to-4 subdivision levels", min=0, max=10)
     max_edge_pixels: float | None = fld(None, "adaptive: split edges longer than this on screen",
                                         min=0.0, min_exclusive=True, unit="pixels")
+    # The ceiling 1 << 26 (67M triangles, ~4 GiB of mesh) keeps a typo from asking for terabytes.
     max_triangles: int = fld(4_000_000, "hard triangle budget of this object after "
-                             "tessellation: beyond it the plan refuses the render", min=1)
+                             "tessellation: beyond it the plan refuses the render", min=1,
+                             max=1 << 26)
     warn_triangles: int = fld(1_000_000, "soft triangle budget: beyond it the plan warns",
                               min=1)
 
