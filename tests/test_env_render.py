@@ -76,3 +76,18 @@ def test_reflection_aov_is_the_reflected_view_vector(tmp_path):
     r = 2 * n.dot(v) * n - v
     np.testing.assert_allclose(result.aovs["reflection"], np.broadcast_to(r, (64, 64, 3)),
                                atol=1e-5)
+
+
+def test_reflection_aov_needs_no_environment():
+    """Reflection vectors are a geometric AOV: a scene without [environment] shows them too."""
+    cam = {"type": "orthographic", "eye": [0.0, 5.0, 0.0], "look_at": [0.0, 0.0, 0.0],
+           "up": [0.0, 0.0, -1.0], "view_height": 1.0}
+    result = texrender.render(parse_scene({
+        "render": {"width": 16, "height": 16, "aovs": ["reflection"]},
+        "camera": cam,
+        "objects": [{"mesh": "plane", "size": [4.0, 4.0], "rotate": [0.0, 0.0, 30.0]}]}))
+    n = np.array([-np.sin(np.radians(30)), np.cos(np.radians(30)), 0.0])
+    v = np.array([0.0, 1.0, 0.0])
+    r = 2 * n.dot(v) * n - v
+    np.testing.assert_allclose(result.aovs["reflection"], np.broadcast_to(r, (16, 16, 3)),
+                               atol=1e-5)

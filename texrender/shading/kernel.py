@@ -625,6 +625,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
+    if extra:
+        # The reflection AOV shows r = 2(n.v)n - v with or without an environment to look up.
+        rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
     if env_p[T.E_ACTIVE] != 0.0:
         if env_p[T.E_AMBIENT] > 0.0:
             ir, ig, ib = sh_irradiance(env_sh, nxf, nyf, nzf)
@@ -633,7 +636,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lg += k_amb * ag * ig
             lb += k_amb * ab * ib
         strength = mat_f[m, T.MAT_REFLECT]
-        if strength > 0.0 or extra:
+        if strength > 0.0 and not extra:
             rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
         if strength > 0.0:
             # The reflection cone of the pixel: Igehy's differential of r from the change of
