@@ -19,6 +19,7 @@ from texrender_cli.diff import diff_command
 from texrender_cli.envmap import envmap_group
 from texrender_cli.golden_cmd import golden_group
 from texrender_cli.synth import synth_command
+from texrender_cli.sweep import sweep_command
 
 
 class _DefaultGroup(click.Group):
@@ -76,6 +77,7 @@ def cli():
     texrender golden update [scenes...]        regenerate golden/ references
     texrender envmap convert in.exr -o out.exr --to cube    convert environment maps
     texrender synth sample.png -o out.png --size 512x512     grow a texture (Efros-Leung)
+    texrender sweep scene.toml --preset shadows -o report/   accuracy against time
     """
 
 
@@ -238,6 +240,7 @@ cli.add_command(diff_command)
 cli.add_command(golden_group)
 cli.add_command(envmap_group)
 cli.add_command(synth_command)
+cli.add_command(sweep_command)
 
 
 def main():
