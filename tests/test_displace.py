@@ -552,8 +552,16 @@ def test_plan_predicts_the_tessellation_and_render_stats_report_it():
                                              "bytes": mesh_bytes(expected)}}
     assert stats["memory"]["tessellation_bytes"] == mesh_bytes(expected)
     assert stats["memory"]["geometry_bytes"] >= mesh_bytes(expected)
-    assert texrender.render(budget_scene({"scale": 0.1})).stats["memory"][
+    assert texrender.render(budget_scene({"scale": 0.1, "subdivisions": 0})).stats["memory"][
         "tessellation_bytes"] == mesh_bytes(sphere_mesh(1.0, (64, 32)))
+
+
+def test_displacement_without_a_tessellation_key_tessellates_to_4_pixel_edges():
+    scene = budget_scene({"scale": 0.1})
+    d = scene.materials["m"].displacement
+    assert (d.subdivisions, d.max_edge_pixels) == (None, 4.0)
+    (t,) = texrender.plan(scene).tessellation
+    assert t.how == "max_edge_pixels = 4" and t.triangles > 3968
 
 
 def test_plan_warns_above_the_soft_budget():

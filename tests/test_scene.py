@@ -71,10 +71,11 @@ def test_load_scene_example_values():
     assert scene.materials["red"] == Material(name="red", albedo=(0.8, 0.3, 0.3),
                                               specular=(0.04, 0.04, 0.04), shininess=64.0)
     assert scene.materials["blue"] == Material(name="blue", albedo=(0.3, 0.3, 0.8))
+    pcf = model.Shadow(kernel=1)  # the loader resolves pcf's default kernel
     assert scene.lights == (
         Light(type="directional", name="light0", direction=(-1.0, -2.0, -1.0),
-              color=(1.0, 1.0, 1.0), intensity=3.0),
-        Light(type="point", name="light1", position=(3.0, 4.0, 2.0), intensity=10.0))
+              color=(1.0, 1.0, 1.0), intensity=3.0, shadow=pcf),
+        Light(type="point", name="light1", position=(3.0, 4.0, 2.0), intensity=10.0, shadow=pcf))
     plane, sphere, cube = scene.objects
     assert plane == Object(name="objects[0]", mesh="plane", size=(10.0, 10.0), segments=(1, 1),
                            material="ground")

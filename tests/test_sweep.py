@@ -394,16 +394,16 @@ def test_presets_pick_their_target_and_know_reference_and_aov(scene_file, tmp_pa
 def test_cli_end_to_end(scene_file, tmp_path):
     out = tmp_path / "rep"
     args = ["sweep", str(scene_file), "--set", 'lights[0].shadow.technique="pcf"',
-            "--vary", "lights[0].shadow.kernel=3,5", "--reference",
+            "--vary", "lights[0].shadow.kernel=1,5", "--reference",
             'lights[0].shadow.technique="raytraced"', "-o", str(out), "--repeat", "1",
             "--size", "16x12"]
     res = CliRunner().invoke(cli, args, catch_exceptions=False)
     assert res.exit_code == 0, res.output
     assert "2 point(s) rendered, 0 reused" in res.output
-    assert "[1/2] 3:" in res.output and "[2/2] 5:" in res.output
+    assert "[1/2] 1:" in res.output and "[2/2] 5:" in res.output
     doc = json.loads((out / "results.json").read_text())
-    assert [r["label"] for r in doc["points"]] == ["3", "5"]
-    assert [r["default"] for r in doc["points"]] == [False, True]  # kernel 5 is the default
+    assert [r["label"] for r in doc["points"]] == ["1", "5"]
+    assert [r["default"] for r in doc["points"]] == [True, False]  # kernel 1 is pcf's default
     assert doc["base_overrides"] == [["lights[0].shadow.technique", "pcf"],
                                      ["render.width", 16], ["render.height", 12]]
     assert [(r["width"], r["height"]) for r in doc["points"]] == [(16, 12), (16, 12)]

@@ -124,7 +124,7 @@ def parse_scene(data: Mapping, path: str | os.PathLike | None = None) -> Scene:
     for material in scene.materials.values():
         _check_material(material, scene.textures, ctx)
     lights = _check_lights(scene.lights, raw.get("lights") or (), ctx)
-    materials = dict(scene.materials)
+    materials = {name: _default_tessellation(m) for name, m in scene.materials.items()}
     raw_objects = raw.get("objects") or ()
     objects = tuple(_check_object(obj, raw_obj, i, materials, bool(scene.materials), ctx)
                     for i, (obj, raw_obj) in enumerate(zip(scene.objects, raw_objects)))
@@ -292,6 +292,24 @@ def material_texture_refs(material: Material):
             yield f"{slot}.texture", value.texture
 
 
+DEFAULT_EDGE_PIXELS = 4.0  # displacement without subdivisions / max_edge_pixels
+# shadow.kernel by technique: PCF against exact (hard) visibility is most accurate for its time
+# at 1 (bilinear PCF: docs/accuracy-vs-time.md); PCSS needs taps to search and soften, VSM a
+# blur, soft ray-traced shadows rays.
+DEFAULT_KERNEL = {"pcf": 1, "pcss": 5, "vsm": 5, "raytraced": 5}
+
+
+def _default_tessellation(material: Material) -> Material:
+    """A displacement that names neither ``subdivisions`` nor ``max_edge_pixels`` tessellates
+    adaptively to 4-pixel edges: displacing only the mesh's own vertices is slower than a bump
+    map and less accurate (docs/accuracy-vs-time.md, displacement preset)."""
+    d = material.displacement
+    if d is None or d.subdivisions is not None or d.max_edge_pixels is not None:
+        return material
+    return dataclasses.replace(material, displacement=dataclasses.replace(
+        d, max_edge_pixels=DEFAULT_EDGE_PIXELS))
+
+
 def _check_material(material: Material, textures: Mapping[str, Texture], ctx: Context) -> None:
     base = child_key("materials", material.name)
     for suffix, name in material_texture_refs(material):
@@ -331,6 +349,9 @@ def _check_lights(lights: tuple[Light, ...], raw_lights, ctx: Context) -> tuple[
             raise ctx.error(child_key(key, "name"), f'duplicate light name "{light.name}" '
                                                     f"(also used by {seen[light.name]})")
         seen[light.name] = key
+        if light.shadow.kernel is None:
+            light = dataclasses.replace(light, shadow=dataclasses.replace(
+                light.shadow, kernel=DEFAULT_KERNEL.get(light.shadow.technique, 1)))
         out.append(light)
     _check_shadow_budget(out, ctx)
     return tuple(out)

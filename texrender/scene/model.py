@@ -166,7 +166,8 @@ class Displacement:
     scale: float = fld(0.1, "world units per unit texel value", unit="world units")
     midlevel: float = fld(0.5, "texel value that does not move")
     subdivisions: int | None = fld(None, "uniform 1-to-4 subdivision levels", min=0, max=10)
-    max_edge_pixels: float | None = fld(None, "adaptive: split edges longer than this on screen",
+    max_edge_pixels: float | None = fld(None, "adaptive: split edges longer than this on screen "
+                                        "(4 when neither this nor subdivisions is given)",
                                         min=0.0, min_exclusive=True, unit="pixels")
     # The ceiling 1 << 26 (67M triangles, ~4 GiB of mesh) keeps a typo from asking for terabytes.
     max_triangles: int = fld(4_000_000, "hard triangle budget of this object after "
@@ -229,8 +230,9 @@ class Shadow:
                             "texels", min=0.0, unit="texels")
     normal_bias: float = fld(1.0, "offset of the looked-up point along the surface normal",
                              min=0.0, unit="texels")
-    kernel: int = fld(5, "pcf: filter width (odd); vsm: blur width", min=1, max=31,
-                      unit="texels")
+    kernel: int | None = fld(None, "pcf: filter width (default 1: bilinear PCF over 2 x 2 "
+                             "texels); pcss: taps per side; vsm: blur width; raytraced: rays "
+                             "per side (defaults 5)", min=1, max=31, unit="texels")
     light_size: float = fld(0.0, "pcss (and raytraced soft shadows): point/spot: radius of "
                             "the emitter in world units; directional: angular diameter in "
                             "degrees (the Sun: 0.53)", min=0.0)

@@ -705,7 +705,9 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     out = (beauty (H,W,3), alpha (H,W), depth (H,W), normal (H,W,3), uv (H,W,2),
     albedo (H,W,3), uv1 (H,W,2), mip_level (H,W)); AOV buffers not requested in ``flags`` may
     be empty and are not touched. AOVs are box-filtered like the beauty image (coverage
-    weighted), except depth, which is the nearest surface's.
+    weighted), except depth, which is the nearest surface's. Each triangle in a pixel is
+    shaded once (MSAA-style): at the pixel centre if it covers every sample, else at the
+    centroid of the samples it covers.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
@@ -768,13 +770,26 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 if not first:
                     continue
                 count = 1
+                cx = offsets[s, 0]
+                cy = offsets[s, 1]
                 for q in range(s + 1, n_samples):
                     if ids[y, x, q] == tri:
                         count += 1
+                        cx += offsets[q, 0]
+                        cy += offsets[q, 1]
+                # Shade where the triangle's samples are: the pixel centre when it covers them
+                # all, else their centroid (inside the triangle: a convex combination of points
+                # in it). So the sample pattern does not shift texture lookups in the interior.
+                if count == n_samples:
+                    cx = 0.5
+                    cy = 0.5
+                else:
+                    cx /= count
+                    cy /= count
                 w = np.float32(count) * inv_s
-                f = _fragment(rays, x + offsets[s, 0], y + offsets[s, 1], tri, geom, mats,
-                              lights, tex, params, row_shadow, want_shadow, shadow_acc,
-                              test_acc, w, extra, extra_acc, env)
+                f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
+                              row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
+                              extra_acc, env)
                 if f[3] < np.float32(0.0):
                     continue  # edge-on or degenerate: the samples see past it
                 r += w * f[0]
