@@ -49,15 +49,15 @@ WITHIN = 1.05
 WHY = {
     "shadows": "Why: the reference is the exact visibility of a light without `light_size`, whose "
                "shadow edges are hard. PCF averages the depth compares over `kernel` x `kernel` "
-               "texels (5 by default), which widens every edge by a few texels: against a hard "
-               "reference that blur is error, and it costs a little more than one compare. What "
-               "PCF buys, edges that do not crawl from frame to frame, is not something a still "
-               "image's RMSE can see.",
-    "displacement": "Why: without `subdivisions` or `max_edge_pixels` only the mesh's own vertices "
-                    "move, so the displaced surface is as coarse as the mesh and its normals are "
-                    "those of its facets; a bump map perturbs the normal at every pixel from the "
-                    "height field's derivatives, which is closer to the finely tessellated "
-                    "reference at the same cost.",
+               "texels, which widens every edge by about half the kernel: against a hard "
+               "reference that blur is error, and a wider kernel costs more taps (which is why "
+               "the default kernel is 1). What a wide PCF buys, edges that do not crawl from "
+               "frame to frame, is not something a still image's RMSE can see.",
+    "displacement": "Why: `vertices` (subdivisions = 0) moves only the mesh's own vertices, so "
+                    "the surface is as coarse as the mesh and its normals are those of its "
+                    "facets; a bump map perturbs the normal at every pixel from the height "
+                    "field's derivatives, and adaptive tessellation (the default, 4-pixel edges) "
+                    "puts vertices where the camera can see them.",
 }
 TIME_STAT = "min"  # the fastest run: the steadiest estimate of the cost on a shared VM
 REPEAT = 5
@@ -133,16 +133,10 @@ def _sample_order_note(rows: list, metric: str) -> list[str]:
     pairs = "; ".join(f"{b['label']} samples: {_error(b, metric):.3g} against "
                       f"{a['label']}: {_error(a, metric):.3g}" for a, b in worse)
     return [f"The error does **not** fall steadily with the sample count ({pairs}). Each "
-            "triangle in a pixel is shaded once, at the position of its *first* covered sample "
-            "(`texrender/shading/kernel.py`, the `_fragment(rays, x + offsets[s, 0], "
-            "y + offsets[s, 1], ...)` call), and the first sample of each pattern lies "
-            "somewhere else in the pixel (for 64 samples near its top-left corner, for 1 at its "
-            "centre). So the sample count also moves every texture lookup by a fraction of a "
-            "pixel, which on minified textures changes more pixels than the edges do (the albedo "
-            "of fully covered pixels differs too). Until shading uses the "
-            "centroid of the covered samples (or the pixel centre), this preset measures that "
-            "shift as much as anti-aliasing, and its front says little about the samples "
-            "default."]
+            "triangle in a pixel is shaded once (at the pixel centre when it covers every "
+            "sample, else at its samples' centroid), so more samples refine edges and "
+            "coverage only; where a setting's texture or shading error dominates, the edge "
+            "gain can be smaller than the run-to-run noise of the reference comparison."]
 
 
 def run_preset(name: str, repeat: int, resume: bool) -> dict:
@@ -235,8 +229,9 @@ def main():
         f"{m['threads']} threads, numba {m['numba']}, numpy {m['numpy']}, Python "
         f"{m['python']}, {m['system']} {m['machine']}. A shared VM: other jobs ran at the "
         "same time, so times carry noise (each point's min-max is shown; runs were taken in "
-        "rounds over all points so that a slow spell spreads over them). The whole "
-        f"generation took {elapsed / 60:.1f} min.", "",
+        "rounds over all points so that a slow spell spreads over them). "
+        + ("Resumed from earlier results (--resume)." if args.resume else
+           f"The whole generation took {elapsed / 60:.1f} min."), "",
         f"Every render is {SIZE[0]}x{SIZE[1]}, {args.repeat} runs per point. Time is the "
         "wall time of `texrender.render` for the whole frame. The tables show the median with "
         "the min-max range; the fronts, the table order and the plots use the **fastest** run "

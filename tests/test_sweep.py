@@ -385,6 +385,9 @@ def test_presets_pick_their_target_and_know_reference_and_aov(scene_file, tmp_pa
                       "edge8px", "edge4px", "edge2px", "edge1px"]
     assert disp.all_points()[0].overrides[0] == ("materials.m.displacement", None)
     assert disp.reference[0][1]["max_edge_pixels"] == 0.5 and disp.aovs == ("normal",)
+    # The renderer's default (no tessellation key) is 4-pixel edges; "vertices" is level 0.
+    assert [p.label for p in disp.all_points() if p.default] == ["edge4px"]
+    assert disp.all_points()[1].overrides[0][1]["subdivisions"] == 0
     with pytest.raises(UsageError, match="unknown preset"):
         sweep.preset("speed", scene)
 

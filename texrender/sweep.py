@@ -56,6 +56,7 @@ import numpy as np
 
 from texrender import api
 from texrender.errors import RenderError, SceneError, TexrenderError, UsageError
+from texrender.scene.loader import DEFAULT_EDGE_PIXELS
 from texrender.scene.model import (AOV_NAMES, Light, RenderSettings, Scene, Shadow, Texture,
                                    TextureBinding)
 from texrender.scene.overrides import parse_override, split_key_path
@@ -1377,10 +1378,12 @@ def _preset_displacement(scene: Scene, target=None, work_dir=None) -> SweepSpec:
     dkey, bkey = f"{key}.displacement", f"{key}.bump"
     settings = [Setting("bump", ((dkey, None), (bkey, {"texture": d.texture,
                                                        "scale": d.scale}))),
-                Setting("vertices", ((dkey, dict(table)),), default=True)]
+                Setting("vertices", ((dkey, {**table, "subdivisions": 0}),))]
     settings += [Setting(f"subdiv{n}", ((dkey, {**table, "subdivisions": n}),))
                  for n in (1, 2, 3, 4)]
-    settings += [Setting(f"edge{e:g}px", ((dkey, {**table, "max_edge_pixels": float(e)}),))
+    # Without either tessellation key the loader tessellates to DEFAULT_EDGE_PIXELS.
+    settings += [Setting(f"edge{e:g}px", ((dkey, {**table, "max_edge_pixels": float(e)}),),
+                         default=float(e) == DEFAULT_EDGE_PIXELS)
                  for e in (8, 4, 2, 1)]
     reference = ((dkey, {**table, "max_edge_pixels": 0.5}),)
     current = ("subdivisions " + str(d.subdivisions) if d.subdivisions is not None else
@@ -1396,9 +1399,10 @@ def _preset_displacement(scene: Scene, target=None, work_dir=None) -> SweepSpec:
                      + (" `bump` replaces the material's own bump map." if material.bump
                         else "")),
         reference_label="edge 0.5 px",
-        default_note=(f"Renderer default: neither subdivisions nor max_edge_pixels, which "
-                      f"moves the mesh's vertices only (`vertices`); the scene sets "
-                      f"{current}."))
+        default_note=(f"Renderer default: with neither subdivisions nor max_edge_pixels the "
+                      f"surface tessellates to {DEFAULT_EDGE_PIXELS:g}-pixel edges "
+                      f"(`edge{DEFAULT_EDGE_PIXELS:g}px`); `vertices` (subdivisions = 0) moves "
+                      f"the mesh's own vertices only; the scene sets {current}."))
 
 
 def _preset_antialiasing(scene: Scene, target=None, work_dir=None) -> SweepSpec:
