@@ -495,11 +495,14 @@ def reading(rows_a, rows_b):
     ewa, ewa_half = "EWA (pbrt-v4, bench only)", "EWA, footprint x 0.5"
     lines = [
         "Figures are (a) / (b).",
-        f"- Time vs. bilinear: trilinear {ratio(a, 'trilinear'):.2f}x / "
-        f"{ratio(b, 'trilinear'):.2f}x (target <= 1.5x), anisotropic "
-        f"{ratio(a, 'anisotropic'):.2f}x / {ratio(b, 'anisotropic'):.2f}x (target <= 3x). "
+        f"- Lookup time vs. bilinear (the lookups alone): trilinear "
+        f"{ratio(a, 'trilinear'):.2f}x / {ratio(b, 'trilinear'):.2f}x, anisotropic "
+        f"{ratio(a, 'anisotropic'):.2f}x / {ratio(b, 'anisotropic'):.2f}x. "
         "Trilinear reads two levels and anisotropic up to 2 x 16 bilinear footprints, so where "
-        "the base level is cache-resident, as in (b), these ratios approach the fetch counts.",
+        "the base level is cache-resident, as in (b), these ratios approach the fetch counts. "
+        "The issue's targets (trilinear <= 1.5x, anisotropic <= 3x) are on *shading* time, "
+        "where the rest of a pixel's shading is paid too: see docs/speed-targets.md "
+        "(`bench/bench_targets.py`; 1.21x and 1.64x when last measured).",
         f"- Probes vs. EWA at pbrt's footprint: RMSE {pair('anisotropic', 1)} vs "
         f"{pair(ewa, 1)}, time {pair('anisotropic', 2)} vs {pair(ewa, 2)} ns. At half the "
         f"footprint: RMSE {pair('anisotropic, lod_bias -1', 1)} vs {pair(ewa_half, 1)}, time "
