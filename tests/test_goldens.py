@@ -64,3 +64,21 @@ def test_golden_compare_detects_a_changed_scene(tmp_path):
     assert changed.status == 2
     assert changed.layer("default").max_error > 0.01
     assert changed.layer("depth").max_error == 0  # light changes no geometry
+
+
+def test_golden_update_keeps_an_unchanged_file_and_rewrites_a_changed_one(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text((ROOT / "scenes" / "example.toml").read_text())
+    (tmp_path / "golden").mkdir()
+    (tmp_path / "golden" / "goldens.toml").write_text(
+        '[default]\nwidth = 32\nwhy = "test"\n')
+    path, _ = update_golden(scene, tmp_path / "golden")
+    first = path.read_bytes()
+    stat = path.stat()
+    path, before = update_golden(scene, tmp_path / "golden")
+    # Same pixels: the file is not rewritten (same inode and mtime: no atomic replace ran).
+    assert before is not None and path.read_bytes() == first
+    assert (path.stat().st_ino, path.stat().st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
+    scene.write_text(scene.read_text().replace("intensity = 3.0", "intensity = 3.3"))
+    path, before = update_golden(scene, tmp_path / "golden")
+    assert before.status == 2 and path.read_bytes() != first

@@ -109,6 +109,15 @@ def update_golden(scene_path: Path, golden_dir: Path) -> tuple[Path, Comparison 
     result = render_for_golden(scene_path, settings)
     ref = golden_path(scene_path, golden_dir)
     before = compare_with_golden(scene_path, golden_dir, result) if ref.is_file() else None
+    if before is not None and identical(before):
+        return ref, before  # same pixels: keep the file (no churn from its DateTime)
     ref.parent.mkdir(parents=True, exist_ok=True)
     result.save(ref)
     return ref, before
+
+
+def identical(comparison: Comparison) -> bool:
+    """Whether a comparison found the same channels and every value exactly equal."""
+    return (comparison.status == 0 and not comparison.missing_in_reference
+            and not comparison.missing_in_test
+            and all(layer.max_error == 0 for layer in comparison.layers))

@@ -22,8 +22,10 @@ def _scenes(scenes) -> list[Path]:
 def _change(comparison) -> str:
     if comparison is None:
         return "new"
-    if comparison.status == 0 and all(layer.max_error == 0 for layer in comparison.layers):
-        return "unchanged"
+    from texrender.goldens import identical
+
+    if identical(comparison):
+        return "unchanged (file kept)"
     worst = max(comparison.layers, key=lambda layer: layer.max_error, default=None)
     if worst is None:
         return f"changed: {comparison.message}"
