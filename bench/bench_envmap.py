@@ -552,11 +552,11 @@ def format_study(res: dict) -> str:
            "those columns measure the load, not the lookup." if negative else "."),
         f"- **Filters** (RMSE): {filters_of('latlong', labels['latlong'])}. "
         f"{filters_of('sphere', labels['sphere'])}. The default trilinear lookup reads the "
-        "level whose texels match the cone and filters it bilinearly, a tent about two cone "
-        "widths wide: blurrier than the one-pixel box the reference integrates, which is "
-        "why a smaller footprint scores better here (docs/texture-filtering.md finds the "
-        "same for textures). A still image's RMSE does not see the shimmer an under-filtered "
-        "lookup shows in motion.",
+        "level whose texels match half the cone and filters it bilinearly: the bilinear tent "
+        "is two texels wide, so it then spans about the one-pixel box the reference "
+        "integrates (a sphere map takes the geometric mean of its two footprint axes). A "
+        "still image's RMSE does not see the shimmer an under-filtered lookup shows in "
+        "motion, so a footprint below the default can score better here and still shimmer.",
         f"- **Resolution** (default filter, RMSE): {by_res}.",
         f"- **Mappings at the same resolution at the horizon**: {same}.",
         f"- **Tessellation**: the renderer on a {' x '.join(map(str, coarse['segments']))} "

@@ -273,7 +273,9 @@ def test_numba_lookup_matches_numpy_reference():
     env = em.build_envmap(ll, roughness_levels=())
     dirs = rng.normal(size=(5000, 3))
     cones = np.concatenate([np.zeros(1000), rng.random(4000) ** 2 * 2.0])
-    np.testing.assert_allclose(lookup(env, dirs, cones), ll.lookup(dirs, cones), rtol=2e-6)
+    # The renderer reads half the cone (its bilinear tent then spans the cone): em._FOOTPRINT.
+    np.testing.assert_allclose(lookup(env, dirs, cones), ll.lookup(dirs, cones * 0.5),
+                               rtol=2e-6)
 
 
 def test_numba_rotated_lookup_matches_numpy_reference():
@@ -293,8 +295,8 @@ def test_sphere_lookup_matches_numpy_reference_in_eye_space():
     env = em.build_envmap(sphere, "sphere", roughness_levels=())
     dirs = rng.normal(size=(3000, 3))
     cones = rng.random(3000) ** 2
-    np.testing.assert_allclose(lookup(env, dirs, cones, world=False), sphere.lookup(dirs, cones),
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(lookup(env, dirs, cones, world=False),
+                               sphere.lookup(dirs, cones * 0.5), rtol=1e-5, atol=1e-6)
 
 
 def test_sphere_lookup_follows_camera():

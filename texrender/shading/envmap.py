@@ -73,6 +73,11 @@ MAX_ROUGH_LEVELS = 8
 _PI = np.float32(math.pi)
 _HALF_PI = np.float32(0.5 * math.pi)
 _INV_PI = np.float32(1.0 / math.pi)
+# Footprint scale: the bilinear tent at the level whose texels match the cone is two texels
+# wide, so half the cone width matches the one-pixel box (the textures' lod_bias -1 rule).
+# The NumPy lookups of texrender.textures.envmaps take the footprint as given: the renderer's
+# env_lookup(cone) equals their lookup(cone * _FOOTPRINT).
+_FOOTPRINT = np.float32(0.5)
 _INV_2PI = np.float32(0.5 / math.pi)
 _HALF = np.float32(0.5)
 _ONE = np.float32(1.0)
@@ -343,17 +348,17 @@ def _sphere_coords(x, y, z, n2, cone, width):
     """(s, t, p, f) of the eye-space direction (x, y, z) of squared length n2: GL_SPHERE_MAP
     coordinates of it normalised, p, and the footprint in level-0 texels. One radian spans
     1/p of the disc radius tangentially (p/4 radially, the smaller) and the radius is N/2
-    texels; at p = 0 a cone > 0 reads the coarsest level (the caller blends it away)."""
+    texels; near p = 0 the caller blends towards the rim mean."""
     inv = _ONE / math.sqrt(n2)
     x *= inv
     y *= inv
     z *= inv
     p = math.sqrt(x * x + y * y + (z + _ONE) * (z + _ONE))
     s, t = sphere_map_st(x, y, z)
-    if p > _ZERO:
-        f = cone * np.float32(width) * _HALF / p
-    else:
-        f = np.float32(np.inf) if cone > _ZERO else _ZERO
+    # The geometric mean of the two axes, sqrt(1/p * p/4) = 1/2 radius per radian, is the
+    # isotropic footprint of the same area; the larger (tangential) axis over-blurred most of
+    # the disc (docs/environment-maps-accuracy.md).
+    f = cone * np.float32(width) * np.float32(0.25) * _FOOTPRINT
     return s, t, p, f
 
 
@@ -383,7 +388,7 @@ def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
         a, b, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
     else:
         a, b = _latlong_coords(x, y, z)
-        f = cone_width * np.float32(h0) * _INV_PI  # level-0 texels are pi/H radians
+        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels: pi/H rad
     level, t = _pick_level(f, n_levels)
     r = g = bl = _ZERO
     one = np.uint64(1)
@@ -438,7 +443,7 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
     if square:
         s, t, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
     else:
-        f = cone_width * np.float32(h0) * _INV_PI
+        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT
     level, w_mip = _pick_level(f, n_mip)
     # The roughness bracket: unused slots hold 2 (> any roughness), so it is a count.
     k = 0

@@ -468,12 +468,10 @@ class SphereMap:
         p = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (d[:, 2] + 1.0) ** 2)
         s, t = sphere_st(d)
         cone = np.broadcast_to(np.asarray(cone, dtype=np.float64), s.shape)
-        # One radian is 1/p units of the disc's radius tangentially (p/4 radially): the
-        # larger axis; N/2 texels per unit.
-        with np.errstate(divide="ignore"):
-            per_radian = np.where(p > 0.0, 1.0 / p, np.inf)
-        l0, l1, weight = _levels_and_weights(cone * per_radian, 0.5 * self.size,
-                                             len(self.levels))
+        # One radian is 1/p units of the disc's radius tangentially (p/4 radially); the
+        # footprint is their geometric mean, 1/2 (the isotropic one of the same area); N/2
+        # texels per unit.
+        l0, l1, weight = _levels_and_weights(cone * 0.5, 0.5 * self.size, len(self.levels))
         out = _trilinear(lambda lv, idx: _sample_square_clamped(
             self.levels[lv].astype(np.float64), s[idx], t[idx]), l0, l1, weight)
         x = np.clip(p / self.blend_p, 0.0, 1.0)[:, None]
