@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 import texrender  # noqa: E402
 from texrender import sweep  # noqa: E402
-from texrender.output.writers import _atomic  # noqa: E402
+from texrender.output.writers import atomic_paths  # noqa: E402
 
 DOC = ROOT / "docs" / "accuracy-vs-time.md"
 PLOTS = ROOT / "docs" / "accuracy-vs-time"
@@ -172,7 +172,7 @@ def section(run: dict) -> tuple[list[str], list[tuple[str, bool]]]:
     if run["plot_skipped"] is None:
         PLOTS.mkdir(parents=True, exist_ok=True)
         target = PLOTS / f"{name}.png"
-        with _atomic([target]) as (tmp,):
+        with atomic_paths([target]) as (tmp,):
             shutil.copyfile(run["plot"], tmp)
         lines += [f"![{name}: {metric} against time](accuracy-vs-time/{name}.png)", ""]
     else:
@@ -256,7 +256,7 @@ def main():
               for what, (ok, shaky) in verdicts]
     lines += [""] + body
     text = "\n".join(lines).rstrip() + "\n"
-    with _atomic([args.output]) as (tmp,):
+    with atomic_paths([args.output]) as (tmp,):
         tmp.write_text(text, encoding="utf-8")
     print(f"wrote {args.output} ({elapsed:.0f} s)", file=sys.stderr)
     for what, (ok, shaky) in verdicts:

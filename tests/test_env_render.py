@@ -91,3 +91,11 @@ def test_reflection_aov_needs_no_environment():
     r = 2 * n.dot(v) * n - v
     np.testing.assert_allclose(result.aovs["reflection"], np.broadcast_to(r, (16, 16, 3)),
                                atol=1e-5)
+
+
+def test_stats_count_the_environment_memory(tmp_path):
+    env = {"file": constant_latlong(tmp_path / "c.exr")}
+    with_env = texrender.render(scene(env, {"reflect": {}})).stats["memory"]
+    without = texrender.render(parse_scene({"render": {"width": 8, "height": 8}, "camera": {},
+                                            "objects": [{"mesh": "sphere"}]})).stats["memory"]
+    assert with_env["environment_bytes"] > 0 and without["environment_bytes"] == 0

@@ -194,6 +194,8 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
             "buffers_bytes": int(plan.buffer_bytes()),
             "shadow_maps_bytes": int(setup.maps.nbytes) if setup.maps.size > 1 else 0,
             "bvh_bytes": int(bvh.memory_bytes()) if bvh is not None else 0,
+            # The environment's levels as the shading kernel reads them (0 without one).
+            "environment_bytes": int(env[0].nbytes + env[1].nbytes) if env[0].size > 1 else 0,
             # The displaced objects' meshes (also counted in geometry_bytes, concatenated).
             "tessellation_bytes": sum(t["bytes"] for t in tessellated.values()),
         },

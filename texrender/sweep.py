@@ -465,9 +465,9 @@ class _Images:
 
 def _write_atomic(path: Path, write: Callable[[Path], Any]) -> None:
     """``write(temp)`` a temporary file beside ``path``, then rename it over ``path``."""
-    from texrender.output.writers import _atomic
+    from texrender.output.writers import atomic_paths
 
-    with _atomic([Path(path)]) as (temp,):
+    with atomic_paths([Path(path)]) as (temp,):
         write(temp)
 
 

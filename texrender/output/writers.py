@@ -54,8 +54,9 @@ def _temp_path(path: Path) -> Path:
 
 
 @contextmanager
-def _atomic(paths: list[Path]):
-    """Yield temporary paths for ``paths``; rename them all over ``paths`` on success."""
+def atomic_paths(paths: list[Path]):
+    """Yield temporary paths for ``paths``; rename them all over ``paths`` on success, remove
+    them on any failure (or interrupt). Every file texrender writes goes through here."""
     temps = [_temp_path(p) for p in paths]
     try:
         yield temps
@@ -175,7 +176,7 @@ def write_exr(path, beauty, alpha=None, aovs=None, half: bool = True, metadata=N
     """Write one multi-channel EXR atomically; returns the number of NaN/Inf written as 0."""
     path = Path(path)
     spec, pixels, bad = _exr_image(beauty, alpha, aovs, half, metadata)
-    with _atomic([path]) as (temp,):
+    with atomic_paths([path]) as (temp,):
         _write_image(temp, spec, pixels)
     return _report(path, bad)
 
@@ -184,7 +185,7 @@ def write_png(path, beauty, exposure: float = 0.0) -> int:
     """Write an 8-bit sRGB PNG of linear ``beauty`` times ``2**exposure``, atomically."""
     path = Path(path)
     pixels, bad = _png_beauty(beauty, exposure)
-    with _atomic([path]) as (temp,):
+    with atomic_paths([path]) as (temp,):
         _write_image(temp, _png_spec(pixels), pixels)
     return _report(path, bad)
 
@@ -193,7 +194,7 @@ def write_aov_png(path, name: str, array, alpha=None) -> int:
     """Write AOV ``name`` as an 8-bit PNG with the registry's remap, atomically."""
     path = Path(path)
     pixels, bad = _png_aov(name, array, alpha)
-    with _atomic([path]) as (temp,):
+    with atomic_paths([path]) as (temp,):
         _write_image(temp, _png_spec(pixels), pixels)
     return _report(path, bad)
 
@@ -212,7 +213,7 @@ def write_light_depth(path, light: str, depth) -> Path:
     else:
         pixels, bad = _png_aov("light_depth", d, None)
         spec = _png_spec(pixels)
-    with _atomic([target]) as (temp,):
+    with atomic_paths([target]) as (temp,):
         _write_image(temp, spec, pixels)
     _report(target, bad)
     return target
@@ -246,7 +247,7 @@ def write_outputs(path, beauty, alpha=None, aovs=None, half: bool = True,
         else:
             images.append((aov_png_path(path, name), *_png_aov(name, array, alpha)))
     finals = [p for p, _, _ in images]
-    with _atomic(finals) as temps:
+    with atomic_paths(finals) as temps:
         for temp, (_, pixels, _) in zip(temps, images):
             _write_image(temp, _png_spec(pixels), pixels)
     for final, _, bad in images:

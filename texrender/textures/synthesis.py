@@ -515,7 +515,7 @@ _CHANNEL_NAMES = {1: ("Y",), 2: ("Y", "A"), 3: ("R", "G", "B"), 4: ("R", "G", "B
 def write_texture(path, pixels: np.ndarray) -> Path:
     """Write a synthesized (H, W, C) texture as PNG (8-bit, values as they are) or EXR (float),
     atomically; no colour conversion, so a PNG sample gives back a PNG of the same encoding."""
-    from texrender.output.writers import _atomic, _to_8bit, _write_image, check_writable
+    from texrender.output.writers import _to_8bit, _write_image, atomic_paths, check_writable
 
     path = check_writable(path)
     pixels = np.asarray(pixels, dtype=np.float32)
@@ -528,6 +528,6 @@ def write_texture(path, pixels: np.ndarray) -> Path:
         data, spec = pixels, oiio.ImageSpec(width, height, channels, oiio.FLOAT)
         spec.attribute("compression", "zip")
     spec.channelnames = _CHANNEL_NAMES[channels]
-    with _atomic([path]) as (temp,):
+    with atomic_paths([path]) as (temp,):
         _write_image(temp, spec, data)
     return path
