@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from texrender.camera import make_view  # noqa: E402
+from texrender.output import write_text  # noqa: E402
 from texrender.geometry import sphere_mesh  # noqa: E402
 from texrender.geometry.displace import (displace, mesh_bytes, sample_height,  # noqa: E402
                                          subdivide, subdivide_adaptive)
@@ -183,18 +184,8 @@ def study(doc: Path, quick: bool = False) -> dict:
     results = {"surfaces": surfaces, "res": res, "ref_level": ref_level, "repeat": repeat,
                "load": (load_start, os.getloadavg()[0]),
                "seconds": time.perf_counter() - t_start}
-    _write_atomic(doc, format_study(results))
+    write_text(doc, format_study(results))
     return results
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    import tempfile
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def _good(r) -> bool:

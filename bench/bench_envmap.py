@@ -35,6 +35,7 @@ import numba
 import numpy as np
 
 from texrender.jit import parallel_kernel, prange, set_threads
+from texrender.output import write_text
 from texrender.shading import envmap as em
 from texrender.textures import envmaps
 
@@ -391,16 +392,8 @@ def study(map_path: Path, doc: Path, quick: bool = False) -> dict:
                "size": size, "map": map_path, "source_height": ll.height,
                "load": (load_start, os.getloadavg()[0]), "threads": threads_all,
                "seconds": time.perf_counter() - t_start}
-    _write_atomic(doc, format_study(results))
+    write_text(doc, format_study(results))
     return results
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def _shown(path) -> str:

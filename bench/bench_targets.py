@@ -219,9 +219,9 @@ def write_doc(path: Path, args) -> None:
     for sec, name, value, unit, target, ok in ROWS:
         lines.append(f"| {sec} | {name} | {value:.2f} {unit} | <= {target:g} {unit} | "
                      f"{'met' if ok else '**missed**'} |")
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    from texrender.output import write_text
+
+    write_text(path, "\n".join(lines) + "\n")
     print(f"wrote {path}")
 
 

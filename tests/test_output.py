@@ -294,3 +294,22 @@ def test_write_outputs_png_set_failure_leaves_no_partial_set(tmp_path, render, m
     # The beauty and depth temporaries were complete, but nothing was renamed into place.
     assert only_files(tmp_path) == ["out.depth.png"]
     assert (tmp_path / "out.depth.png").read_bytes() == b"old depth"
+
+
+def test_write_text_is_atomic_and_leaves_no_temporary(tmp_path, monkeypatch):
+    from texrender.output import write_text
+
+    target = tmp_path / "sub" / "report.md"
+    assert write_text(target, "first\n").read_text() == "first\n"
+    # A failure while writing keeps the old file whole and removes the temporary.
+    import pathlib
+
+    def boom(self, *a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", boom)
+    with pytest.raises(OSError, match="disk full"):
+        write_text(target, "second\n")
+    monkeypatch.undo()
+    assert target.read_text() == "first\n"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["report.md"]

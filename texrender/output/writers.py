@@ -68,6 +68,15 @@ def atomic_paths(paths: list[Path]):
         raise
 
 
+def write_text(path, text: str) -> Path:
+    """Write a text file atomically (creating its directory): reports, tables, docs."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_paths([path]) as (temp,):
+        temp.write_text(text, encoding="utf-8")
+    return path
+
+
 def _write_image(path: Path, spec, pixels: np.ndarray) -> None:
     """Write ``pixels`` (H, W, C) to ``path`` with OIIO; ImageError with OIIO's message."""
     out = oiio.ImageOutput.create(str(path))
