@@ -284,23 +284,21 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
     scale = table[i, S.SH_SCALE]
     face, tx, ty, tw, qx, qy, qz = _frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz)
     bias = _bias(table, i, tw, gx, gy, gz, lx, ly, lz)
-    if not want_code and tech == S.TECH_PCF:
-        width = table[i, S.SH_KERNEL]
-        return np.float32(_pcf_box(maps, table, i, face, tx, ty, width, qx, qy, qz, gx, gy,
-                                   gz, lpx, lpy, lpz, ortho, scale, res, cube, bias)), 0
-    if not want_code and tech == S.TECH_VSM:
-        return _vsm(maps, table, i, face, tx, ty, qx, qy, qz, lpx, lpy, lpz, ortho, bias), 0
-    # The classic single compare, which also gives the shadow-test colour.
-    ix = int(math.floor(tx))
-    iy = int(math.floor(ty))
-    stored, predicted = _tap(maps, table, i, face, ix, iy, qx, qy, qz, gx, gy, gz,
-                             lpx, lpy, lpz, ortho, scale, res, cube)
-    slack = bias + _REL_EPS * abs(predicted)
     code = 0
-    if stored < predicted - slack:
-        code = 1
-    elif stored < predicted:
-        code = 2
+    predicted = 0.0
+    if want_code or tech == S.TECH_HARD or tech == S.TECH_PCSS:
+        # The classic single compare: the shadow-test colour, hard shadows, and PCSS's
+        # receiver depth. (Each filter below is inlined once: every extra call site of an
+        # inline kernel costs compile time, ~8 s for _pcf_box.)
+        ix = int(math.floor(tx))
+        iy = int(math.floor(ty))
+        stored, predicted = _tap(maps, table, i, face, ix, iy, qx, qy, qz, gx, gy, gz,
+                                 lpx, lpy, lpz, ortho, scale, res, cube)
+        slack = bias + _REL_EPS * abs(predicted)
+        if stored < predicted - slack:
+            code = 1
+        elif stored < predicted:
+            code = 2
     if tech == S.TECH_HARD:
         return (np.float32(1.0) if code != 1 else np.float32(0.0)), code
     if tech == S.TECH_PCF:
