@@ -3,29 +3,17 @@
 import math
 
 import numpy as np
-import OpenImageIO as oiio
 import pytest
 
 import texrender
 from texrender.scene import parse_scene
-
-
-def write_exr(path, pixels):
-    pixels = np.asarray(pixels, dtype=np.float32)
-    if pixels.ndim == 2:
-        pixels = pixels[:, :, None]
-    out = oiio.ImageOutput.create(str(path))
-    out.open(str(path), oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2],
-                                       oiio.FLOAT))
-    out.write_image(pixels)
-    out.close()
-    return str(path)
+from texrender.testing import write_float_exr
 
 
 def sine_height(path, width=4096, k=2):
     u = (np.arange(width) + 0.5) / width
     row = 0.5 + 0.5 * np.sin(2 * math.pi * k * u)
-    return write_exr(path, np.tile(row, (8, 1)))
+    return write_float_exr(path, np.tile(row, (8, 1)))
 
 
 def top_down(material, textures, size=64, aovs=("normal_perturbed",), objects=None,
@@ -59,7 +47,7 @@ def test_bump_sine_height_field_matches_analytic_normal(tmp_path):
 
 
 def test_bump_keeps_coverage_displacement_changes_it(tmp_path):
-    flat = write_exr(tmp_path / "one.exr", np.ones((4, 8)))
+    flat = write_float_exr(tmp_path / "one.exr", np.ones((4, 8)))
     tex = {"h": {"file": flat}}
     sphere = [{"mesh": "sphere", "radius": 1.0, "segments": [64, 32], "material": "m"}]
     plain = top_down({"albedo": [0.5] * 3}, tex, size=128, objects=sphere, aovs=())
@@ -76,8 +64,8 @@ def test_bump_keeps_coverage_displacement_changes_it(tmp_path):
 
 
 def test_normal_map_flat_tilted_and_directx(tmp_path):
-    flat = write_exr(tmp_path / "flat.exr", np.full((4, 4, 3), [0.5, 0.5, 1.0]))
-    tilt = write_exr(tmp_path / "tilt.exr", np.full((4, 4, 3), [0.5, 1.0, 0.5]))
+    flat = write_float_exr(tmp_path / "flat.exr", np.full((4, 4, 3), [0.5, 0.5, 1.0]))
+    tilt = write_float_exr(tmp_path / "tilt.exr", np.full((4, 4, 3), [0.5, 1.0, 0.5]))
     tex = {"flat": {"file": flat}, "tilt": {"file": tilt}}
     n = texrender.render(top_down({"normal_map": {"texture": "flat"}}, tex, size=8)).aovs[
         "normal_perturbed"]
@@ -93,7 +81,7 @@ def test_normal_map_flat_tilted_and_directx(tmp_path):
 
 def test_bump_at_sphere_poles_and_zero_area_uvs_is_finite(tmp_path):
     rng = np.random.default_rng(1)
-    noise = write_exr(tmp_path / "n.exr", rng.random((64, 128)))
+    noise = write_float_exr(tmp_path / "n.exr", rng.random((64, 128)))
     obj = tmp_path / "flat_uv.obj"
     obj.write_text("v 0 0 0\nv 1 0 0\nv 0 0 -1\nvt 0.5 0.5\nf 1/1 2/1 3/1\n")
     scene = parse_scene({
@@ -133,7 +121,7 @@ def displaced_sphere_scene(texture_file, scale, direction=(0.0, -1.0, 0.0), cent
 def test_displaced_sphere_has_no_cracks(tmp_path):
     from texrender.geometry import build_primitive
 
-    noise = write_exr(tmp_path / "n.exr", np.random.default_rng(2).random((32, 64)))
+    noise = write_float_exr(tmp_path / "n.exr", np.random.default_rng(2).random((32, 64)))
     scene = displaced_sphere_scene(noise, 0.3, aovs=("depth",))
     result = texrender.render(scene)
     base = build_primitive(scene.objects[1]).triangle_count
@@ -147,7 +135,7 @@ def test_displaced_sphere_has_no_cracks(tmp_path):
 
 
 def test_shadow_follows_the_displaced_shape(tmp_path):
-    one = write_exr(tmp_path / "one.exr", np.ones((4, 8)))
+    one = write_float_exr(tmp_path / "one.exr", np.ones((4, 8)))
     # Light at 45 degrees along +x: a sphere of radius r at height 2 throws an ellipse centred
     # at x = 2 reaching x = 2 + r * sqrt(2) along z = 0 (beyond the sphere's own footprint).
     light = (1.0, -1.0, 0.0)
@@ -172,7 +160,7 @@ def test_bump_normal_agrees_with_fine_displacement_normal(tmp_path):
     s = np.sin(2 * math.pi * k * t)
     # Texel rows run top to bottom: v = 1 - (j + 0.5) / H, so row j holds sin at 1 - t_j.
     tex = 0.5 + 0.25 * (s[None, :] + s[::-1, None])
-    textures = {"h": {"file": write_exr(tmp_path / "h.exr", tex), "filter": "bilinear"}}
+    textures = {"h": {"file": write_float_exr(tmp_path / "h.exr", tex), "filter": "bilinear"}}
     plane = [{"mesh": "plane", "size": [4.0, 4.0], "material": "m"}]
     aovs = ("normal_perturbed", "normal_geometric")
 

@@ -47,13 +47,19 @@ def test_golden_store_total_size_under_20_mb():
     assert total < 20 * 2**20
 
 
-def test_golden_compare_detects_a_changed_scene(tmp_path):
-    # A golden made from one scene must not match the render of a changed scene.
+def example_with_goldens(tmp_path, width):
+    """A copy of the example scene and an empty golden/ for it whose goldens are ``width`` wide."""
     scene = tmp_path / "tiny.toml"
     scene.write_text((ROOT / "scenes" / "example.toml").read_text())
     (tmp_path / "golden").mkdir()
     (tmp_path / "golden" / "goldens.toml").write_text(
-        '[default]\nwidth = 64\nwhy = "test"\n')
+        f'[default]\nwidth = {width}\nwhy = "test"\n')
+    return scene
+
+
+def test_golden_compare_detects_a_changed_scene(tmp_path):
+    # A golden made from one scene must not match the render of a changed scene.
+    scene = example_with_goldens(tmp_path, 64)
     path, before = update_golden(scene, tmp_path / "golden")
     assert before is None and path.is_file()
     same = compare_with_golden(scene, tmp_path / "golden")
@@ -67,11 +73,7 @@ def test_golden_compare_detects_a_changed_scene(tmp_path):
 
 
 def test_golden_update_keeps_an_unchanged_file_and_rewrites_a_changed_one(tmp_path):
-    scene = tmp_path / "tiny.toml"
-    scene.write_text((ROOT / "scenes" / "example.toml").read_text())
-    (tmp_path / "golden").mkdir()
-    (tmp_path / "golden" / "goldens.toml").write_text(
-        '[default]\nwidth = 32\nwhy = "test"\n')
+    scene = example_with_goldens(tmp_path, 32)
     path, _ = update_golden(scene, tmp_path / "golden")
     first = path.read_bytes()
     stat = path.stat()

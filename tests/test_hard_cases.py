@@ -16,16 +16,15 @@ one says what it was.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 import pytest
 
 import texrender
 from texrender.camera import camera_view
 from texrender.errors import SceneError
 from texrender.scene import load_scene, parse_scene
+from texrender.testing import write_float_exr
 from texrender.textures import envmaps
 
 W, H = 48, 32
@@ -43,16 +42,6 @@ def render(data, **kw):
         for plane in (aov.values() if isinstance(aov, dict) else [aov]):
             assert np.isfinite(plane).all(), name
     return result
-
-
-def write_exr(path: Path, pixels) -> str:
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
-    out = oiio.ImageOutput.create(str(path))
-    out.open(str(path), oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2],
-                                       oiio.FLOAT))
-    out.write_image(pixels)
-    out.close()
-    return str(path)
 
 
 def pixel_rays(camera: dict):
@@ -501,7 +490,7 @@ def bilinear_reference(texels, u, v):
 
 @pytest.mark.parametrize("filt", FILTERS)
 def test_1x1_texture_is_its_colour_under_every_filter(tmp_path, filt):
-    path = write_exr(tmp_path / "one.exr", [[[0.25, 0.5, 0.75]]])
+    path = write_float_exr(tmp_path / "one.exr", [[[0.25, 0.5, 0.75]]])
     r = textured_floor({"file": path, "filter": filt})
     covered = r.alpha > 0
     np.testing.assert_allclose(r.image[covered], [[0.25, 0.5, 0.75]] * covered.sum(), atol=1e-6)
@@ -511,7 +500,7 @@ def test_1x1_texture_is_its_colour_under_every_filter(tmp_path, filt):
 @pytest.fixture(scope="module")
 def npot(tmp_path_factory):
     texels = np.random.default_rng(1).random((23, 37, 3)).astype(np.float32)
-    return write_exr(tmp_path_factory.mktemp("npot") / "npot.exr", texels), texels
+    return write_float_exr(tmp_path_factory.mktemp("npot") / "npot.exr", texels), texels
 
 
 @pytest.mark.parametrize("filt", FILTERS)
@@ -547,7 +536,7 @@ def test_extreme_minification_averages_the_texture(filt):
 @pytest.mark.parametrize("filt", FILTERS)
 def test_extreme_magnification_is_exact_texels_or_their_bilinear_blend(tmp_path, filt):
     texels = np.array([[[1, 0, 0], [0, 1, 0]], [[0, 0, 1], [1, 1, 1]]], np.float32)
-    path = write_exr(tmp_path / "two.exr", texels)
+    path = write_float_exr(tmp_path / "two.exr", texels)
     # 0.01 world units in view: a texel of the 2 x 2 map covers ~9600 pixels.
     camera = {**TOP_DOWN, "eye": [0.5, 5.0, -0.5], "look_at": [0.5, 0.0, -0.5],
               "view_height": 0.01}
@@ -602,8 +591,8 @@ def direction_maps(tmp_path_factory):
         dirs = envmaps.cube_direction(np.full(n * n, face), ((s + 0.5) / n).ravel(),
                                       ((t + 0.5) / n).ravel())
         cross[cy * n:(cy + 1) * n, cx * n:(cx + 1) * n] = 0.5 + 0.5 * dirs.reshape(n, n, 3)
-    return {"latlong": write_exr(d / "ll.exr", 0.5 + 0.5 * ll.reshape(h, w, 3)),
-            "cube": write_exr(d / "cube.exr", cross)}
+    return {"latlong": write_float_exr(d / "ll.exr", 0.5 + 0.5 * ll.reshape(h, w, 3)),
+            "cube": write_float_exr(d / "cube.exr", cross)}
 
 
 @pytest.mark.parametrize("mapping, look, tol", [
@@ -633,7 +622,7 @@ def sphere_map(tmp_path_factory):
     t, s = np.mgrid[0:n, 0:n]
     rho = np.hypot(2 * (s + 0.5) / n - 1, 2 * (t + 0.5) / n - 1)
     img = np.where((rho < 0.5)[..., None], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
-    return write_exr(tmp_path_factory.mktemp("sphere") / "sphere.exr", img)
+    return write_float_exr(tmp_path_factory.mktemp("sphere") / "sphere.exr", img)
 
 
 def test_sphere_map_singularity_in_the_background(sphere_map):
@@ -689,7 +678,7 @@ def plain_sphere():
 
 
 def normal_map(tmp_path, value):
-    return {"n": {"file": write_exr(tmp_path / "n.exr", np.broadcast_to(value, (4, 4, 3))),
+    return {"n": {"file": write_float_exr(tmp_path / "n.exr", np.broadcast_to(value, (4, 4, 3))),
                   "colorspace": "linear"}}
 
 
@@ -708,7 +697,7 @@ def test_nan_normal_map_texels_give_unit_normals_and_finite_light(tmp_path, plai
     texels = np.full((4, 4, 3), np.nan, np.float32)
     texels[0, 0] = [0.5, 0.5, 1.0]
     r = bumped_sphere({"normal_map": {"texture": "n"}},
-                      {"n": {"file": write_exr(tmp_path / "n.exr", texels),
+                      {"n": {"file": write_float_exr(tmp_path / "n.exr", texels),
                              "colorspace": "linear"}})
     covered = r.alpha > 0
     n = r.aovs["normal_perturbed"][covered]

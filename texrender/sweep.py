@@ -511,19 +511,23 @@ def _point_key(scene_hash: str, overrides, reference, aovs, shadow_lights,
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def machine_info(threads: int | None = None) -> dict:
-    """CPU model, core counts, numba/numpy/Python versions: the figures' context."""
-    from importlib import metadata
-
-    cpu = platform.processor() or platform.machine()
+def _cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo (Linux); elsewhere what platform reports."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
             for line in f:
                 if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+                    return line.split(":", 1)[1].strip()
     except OSError:
-        pass
+        pass  # no /proc (macOS, Windows): fall through to platform's answer
+    return platform.processor() or platform.machine()
+
+
+def machine_info(threads: int | None = None) -> dict:
+    """CPU model, core counts, numba/numpy/Python versions: the figures' context."""
+    from importlib import metadata
+
+    cpu = _cpu_model()
     try:
         available = len(os.sched_getaffinity(0))
     except AttributeError:
