@@ -625,8 +625,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
-    if extra:
-        # The reflection AOV shows r = 2(n.v)n - v with or without an environment to look up.
+    strength = mat_f[m, T.MAT_REFLECT]
+    if extra or strength > 0.0:
+        # r = 2(n.v)n - v: the reflection AOV shows it with or without an environment.
         rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
     if env_p[T.E_ACTIVE] != 0.0:
         if env_p[T.E_AMBIENT] > 0.0:
@@ -635,9 +636,6 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lr += k_amb * ar * ir
             lg += k_amb * ag * ig
             lb += k_amb * ab * ib
-        strength = mat_f[m, T.MAT_REFLECT]
-        if strength > 0.0 and not extra:
-            rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
         if strength > 0.0:
             # The reflection cone of the pixel: Igehy's differential of r from the change of
             # the (interpolated) normal and of the view vector one pixel over.

@@ -226,35 +226,16 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
 def _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, x1, y1, ortho, scale, ca, cb, cc,
                 cd, bias):
     """Area-weighted lit sum over texels [ix0, ix1] x [iy0, iy1], all inside the face; the
-    box is [x0, x1] x [y0, y1] in texel units. The same per-tap compare as _tap_fast."""
-    inv_res = 2.0 / res
+    box is [x0, x1] x [y0, y1] in texel units. Each tap is _tap_fast's compare; the rows are
+    summed first and weighted once, and no tap needs a bounds or face check."""
     lit = 0.0
     for iy in range(iy0, iy1 + 1):
         wy = min(iy + 1.0, y1) - max(float(iy), y0)
-        y = (1.0 - (iy + 0.5) * inv_res) * scale
-        row = maps[base + iy * res + ix0:base + iy * res + ix1 + 1]
         acc = 0.0
-        if ortho:
-            ry = ca + cc * y
-            for j in range(row.shape[0]):
-                ix = ix0 + j
-                wx = min(ix + 1.0, x1) - max(float(ix), x0)
-                predicted = ry + cb * (((ix + 0.5) * inv_res - 1.0) * scale)
-                ok = np.float64(row[j]) >= predicted - bias - _REL_EPS * abs(predicted)
-                acc += wx if ok else 0.0
-        else:
-            yy = y * y + 1.0
-            ry = cc * y - cd
-            for j in range(row.shape[0]):
-                ix = ix0 + j
-                wx = min(ix + 1.0, x1) - max(float(ix), x0)
-                x = ((ix + 0.5) * inv_res - 1.0) * scale
-                cos_n = (cb * x + ry) / math.sqrt(x * x + yy)
-                if abs(cos_n) < _GRAZING:
-                    cos_n = -_GRAZING if cos_n <= 0.0 else _GRAZING
-                predicted = ca / cos_n
-                ok = np.float64(row[j]) >= predicted - bias - _REL_EPS * abs(predicted)
-                acc += wx if ok else 0.0
+        for ix in range(ix0, ix1 + 1):
+            wx = min(ix + 1.0, x1) - max(float(ix), x0)
+            stored, predicted = _tap_fast(maps, base, res, ix, iy, ortho, scale, ca, cb, cc, cd)
+            acc += wx if stored >= predicted - bias - _REL_EPS * abs(predicted) else 0.0
         lit += wy * acc
     return lit
 

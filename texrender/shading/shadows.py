@@ -207,12 +207,15 @@ def _render_depth(geom, view: np.ndarray, proj: np.ndarray, res: int, ortho: boo
     """Render one face's linear depth map into ``out`` (res, res): orthographic maps hold depth
     along the light, perspective maps the radial distance from the light.
 
-    ``scratch`` keeps the raster pass's visibility buffer per resolution, so the faces of a
-    frame reuse one buffer instead of touching fresh pages for each.
+    ``scratch`` keeps the raster pass's visibility buffer of the last resolution used, so the
+    faces of a frame (and the next frame) reuse one buffer instead of touching fresh pages for
+    each; a new resolution replaces it, so a sweep over resolutions holds one buffer, not all.
     """
     from texrender.raster.kernels import linear_depth_kernel  # numba: only when a pass runs
     from texrender.raster.rasterizer import rasterize
 
+    if res not in scratch:
+        scratch.clear()
     vis = rasterize(geom.positions, geom.indices, proj @ view, res, res, 1,
                     out=scratch.get(res))
     scratch[res] = vis
