@@ -116,10 +116,13 @@ class RenderResult:
         return written
 
 
-def render(scene: Scene, threads: int | None = None, progress=None) -> RenderResult:
+def render(scene: Scene, threads: int | None = None, progress=None,
+           plan: Plan | None = None) -> RenderResult:
     """Render a loaded scene. ``threads`` caps numba's worker threads; ``progress`` is called
-    with each pass name as it starts."""
+    with each pass name as it starts; ``plan``, from :func:`plan` of this same scene, saves
+    planning it again (planning predicts displaced objects' tessellation)."""
     from texrender import pipeline
 
     with _naming_the_scene(scene):
-        return pipeline.run(scene, make_plan(scene), threads=threads, progress=progress)
+        return pipeline.run(scene, plan if plan is not None else make_plan(scene),
+                            threads=threads, progress=progress)

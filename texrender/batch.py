@@ -247,12 +247,13 @@ def render_job(job: Job, options: BatchOptions = BatchOptions(),
             scene = api.with_aovs(scene, options.aovs)
         if options.skip_existing and up_to_date(job, scene):
             return JobResult(job.scene, SKIPPED, seconds=time.perf_counter() - t0)
-        for w in api.plan(scene).warnings:
+        plan = api.plan(scene)
+        for w in plan.warnings:  # before rendering: a long render shows them up front
             warnings.append(w)
             if warn is not None:
                 warn(w)
-        result = api.render(scene, threads=options.threads, progress=progress)
-        for w in result.warnings:
+        result = api.render(scene, threads=options.threads, progress=progress, plan=plan)
+        for w in result.warnings:  # the render's own (the plan's come first in the list)
             if w not in warnings:
                 warnings.append(w)
                 if warn is not None:

@@ -472,7 +472,9 @@ def _write_atomic(path: Path, write: Callable[[Path], Any]) -> None:
 
 
 def _write_text(path: Path, text: str) -> None:
-    _write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    from texrender.output import write_text
+
+    write_text(path, text)
 
 
 def _jsonable(value):

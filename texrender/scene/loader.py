@@ -358,24 +358,9 @@ def _check_lights(lights: tuple[Light, ...], raw_lights, ctx: Context) -> tuple[
 
 
 def _check_shadow_budget(lights: list[Light], ctx: Context) -> None:
-    """Refuse shadow maps that would need more than the renderer's budget, naming the light
-    with the largest maps, before anything is allocated."""
-    from texrender.shading.shadows import MAX_SHADOW_BYTES, map_bytes
+    from texrender.shading.shadows import check_budget
 
-    sizes = [map_bytes(light) for light in lights]
-    total = sum(sizes)
-    if total <= MAX_SHADOW_BYTES:
-        return
-    i = max(range(len(sizes)), key=sizes.__getitem__)
-    light = lights[i]
-    res = light.shadow.resolution
-    faces = 6 if light.type == "point" else 1
-    channels = 2 if light.shadow.technique == "vsm" else 1
-    raise ResourceLimitError(
-        f"the shadow maps would need {_bytes(total)}, above the limit of "
-        f"{_bytes(MAX_SHADOW_BYTES)}; light {light.name!r} alone needs {_bytes(sizes[i])} "
-        f"({res} x {res} texels x {faces} face(s) x {channels} channel(s) x 4 bytes): lower "
-        "its resolution", file=ctx.file, key=f"{index_key('lights', i)}.shadow.resolution")
+    check_budget(lights, file=ctx.file)
 
 
 def _check_mesh_params(obj: Object, key: str, ctx: Context) -> dict[str, Any]:

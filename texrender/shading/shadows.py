@@ -95,13 +95,31 @@ def map_bytes(light) -> int:
     return s.resolution * s.resolution * faces * channels * 4
 
 
-def check_budget(lights) -> None:
-    total = sum(map_bytes(l) for l in lights)
-    if total > MAX_SHADOW_BYTES:
-        raise ResourceLimitError(
-            f"shadow maps would need {total / 2**30:.1f} GiB (limit "
-            f"{MAX_SHADOW_BYTES / 2**30:.0f} GiB); lower lights[].shadow.resolution",
-            key="lights")
+def _bytes(n: int) -> str:
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n} bytes ({n / size:.1f} {unit})"
+    return f"{n} bytes"
+
+
+def check_budget(lights, file=None) -> None:
+    """Refuse shadow maps that would need more than MAX_SHADOW_BYTES, naming the light with
+    the largest maps and its resolution key, before anything is allocated. The loader runs
+    this on every scene it loads; setup_shadows again for scenes built without it."""
+    sizes = [map_bytes(light) for light in lights]
+    total = sum(sizes)
+    if total <= MAX_SHADOW_BYTES:
+        return
+    i = max(range(len(sizes)), key=sizes.__getitem__)
+    light = lights[i]
+    res = light.shadow.resolution
+    faces = 6 if light.type == "point" else 1
+    channels = 2 if light.shadow.technique == "vsm" else 1
+    raise ResourceLimitError(
+        f"the shadow maps would need {_bytes(total)}, above the limit of "
+        f"{_bytes(MAX_SHADOW_BYTES)}; light {light.name!r} alone needs {_bytes(sizes[i])} "
+        f"({res} x {res} texels x {faces} face(s) x {channels} channel(s) x 4 bytes): lower "
+        "its resolution", file=file, key=f"lights[{i}].shadow.resolution")
 
 
 def _quantise(x: float) -> float:
