@@ -3,18 +3,19 @@
 import numpy as np
 import pytest
 
-from texrender.raster.kernels import linear_depth_kernel
-from texrender.shading.receivers import bounds_in, visible_points
+from texrender.shading.receivers import visible_bounds
 from texrender.shading.shadows import EMPTY_DEPTH
 
 
 def _numpy_linear_depth(z, ortho, near, far, scale):
-    """The NumPy code the kernel replaced (texrender 0.x shadows._depth_from_ndc + radial)."""
+    """The depth pass's conversion in NumPy (texrender 0.x shadows._depth_from_ndc + radial,
+    with the depth range rounded to float32 as _linear_tile documents)."""
     z64 = z.astype(np.float64)
+    span = np.float64(np.float32(far - near))
     if ortho:
-        d = far - z64 * (far - near)
+        d = far - z64 * span
     else:
-        d = near * far / np.maximum(z64 * (far - near) + near, 1e-300)
+        d = near * far / np.maximum(z64 * span + near, 1e-300)
     d = np.where(z > 0.0, d, EMPTY_DEPTH).astype(np.float32)
     if ortho:
         return d
@@ -24,54 +25,87 @@ def _numpy_linear_depth(z, ortho, near, far, scale):
     return np.where(d < EMPTY_DEPTH, d * radial, d).astype(np.float32)
 
 
+def _bumpy_grid(n=24):
+    """A wavy height field of 2 n^2 triangles over [-1, 1]^2 at z in [-3.5, -2.5]: many
+    triangle sizes and slopes, plus uncovered texels at the map's rim."""
+    g = np.linspace(-0.8, 0.8, n + 1)
+    x, y = np.meshgrid(g, g)
+    z = -3.0 + 0.3 * np.sin(5.0 * x) * np.cos(4.0 * y)
+    pos = np.stack([x, y, z], axis=-1).reshape(-1, 3).astype(np.float32)
+    k = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)[:-1, :-1].ravel()
+    tris = np.concatenate([np.stack([k, k + 1, k + n + 2], 1), np.stack([k, k + n + 2, k + n + 1],
+                                                                        1)])
+    return pos, tris.astype(np.int32)
+
+
 @pytest.mark.parametrize("ortho", [True, False])
-def test_linear_depth_is_bit_identical_to_numpy(ortho):
-    rng = np.random.default_rng(3)
-    res, near, far, scale = 64, 0.37, 23.5, 0.81
-    z = rng.random((res, res), dtype=np.float32)
-    z[rng.random((res, res)) < 0.2] = 0.0  # texels nothing covers
-    c = ((np.arange(res) + 0.5) / res * 2.0 - 1.0) * scale
-    out = np.empty((res, res), dtype=np.float32)
-    linear_depth_kernel(z, ortho, near, far, 1.0 + c ** 2, c ** 2, EMPTY_DEPTH, out)
+def test_depth_pass_is_rasterize_plus_the_numpy_conversion(ortho):
+    """The depth pass's fused conversion (raster_kernel + _linear_tile, no ids) equals the
+    camera-pass raster of the same view converted by the NumPy expressions, bit for bit, on
+    a map of several tiles."""
+    from texrender.geometry.transform import orthographic, perspective
+    from texrender.raster.rasterizer import rasterize, rasterize_depth
+
+    pos, tris = _bumpy_grid()
+    res, near, far = 150, 0.37, 23.5
+    if ortho:
+        proj, scale = orthographic(2.0, 1.0, near, far), 1.0
+    else:
+        scale = 0.4
+        proj = perspective(2.0 * np.degrees(np.arctan(scale)), 1.0, near, far)
+    vis = rasterize(pos, tris, proj, res, res, 1)
+    z = vis.depth[:, :, 0]
+    assert 0.2 < (z == 0.0).mean() < 0.8  # both covered and empty texels
+    out = np.full((res, res), np.nan, dtype=np.float32)
+    rasterize_depth(pos, tris, proj, res, ortho, near, far, scale, EMPTY_DEPTH, out)
     ref = _numpy_linear_depth(z, ortho, near, far, scale)
     assert np.array_equal(out.view(np.uint32), ref.view(np.uint32))
     assert (out[z == 0.0] == EMPTY_DEPTH).all()
 
 
-def test_visible_points_unproject_every_covered_pixel():
-    rng = np.random.default_rng(5)
-    h, w, s = 6, 8, 4
-    depth = rng.random((h, w, s), dtype=np.float32)
-    depth[1, 2] = 0.0          # a pixel no sample covers
-    depth[3, 4, :3] = 0.0      # one sample of four covers it: still a receiver
-    clip = np.array([[1.2, 0.1, 0.0, 0.3], [0.0, 0.9, 0.2, -0.1],
-                     [0.1, 0.0, -0.5, 2.0], [0.0, 0.0, -1.0, 4.0]])
-    pts = visible_points(depth, clip)
+def test_depth_pass_of_no_triangles_is_empty():
+    from texrender.raster.rasterizer import rasterize_depth
+
+    out = np.zeros((8, 8), dtype=np.float32)
+    rasterize_depth(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), np.eye(4), 8,
+                    True, 0.1, 10.0, 1.0, EMPTY_DEPTH, out)
+    assert (out == EMPTY_DEPTH).all()
+
+
+def _numpy_visible_points(depth, clip):
+    """World positions of every covered pixel's nearest sample (the NumPy code the kernel
+    replaced: unproject the pixel centre at that depth)."""
+    h, w, _ = depth.shape
     z = depth.max(axis=2).astype(np.float64)
     ys, xs = np.nonzero(z > 0.0)
     ndc = np.stack([(xs + 0.5) / w * 2.0 - 1.0, 1.0 - (ys + 0.5) / h * 2.0, z[ys, xs],
                     np.ones(len(ys))], axis=1)
     world = ndc @ np.linalg.inv(clip).T
-    ref = world[:, :3] / world[:, 3:4]
-    assert pts.shape == (h * w - 1, 3)
-    np.testing.assert_allclose(pts, ref, rtol=1e-12, atol=1e-12)
-    # Back through the projection: every point lands on its pixel centre and depth.
-    back = np.c_[pts, np.ones(len(pts))] @ clip.T
-    np.testing.assert_allclose(back[:, 2] / back[:, 3], z[ys, xs], rtol=1e-9)
+    return world[:, :3] / world[:, 3:4]
 
 
-def test_visible_points_of_an_empty_frame():
-    assert visible_points(np.zeros((4, 5, 1), np.float32), np.eye(4)).shape == (0, 3)
-
-
-@pytest.mark.parametrize("n", [1, 70000])  # one chunk, and three chunks of 2^15
-def test_bounds_in_a_view_equal_numpy(n):
-    rng = np.random.default_rng(n)
-    pts = rng.normal(size=(n, 3)) * 50.0
+def test_visible_bounds_equal_numpy_in_every_view():
+    rng = np.random.default_rng(5)
+    h, w, s = 37, 45, 4
+    depth = rng.random((h, w, s), dtype=np.float32)
+    depth[1, 2] = 0.0          # a pixel no sample covers
+    depth[3, 4, :3] = 0.0      # one sample of four covers it: still a receiver
+    depth[10:20, 30:] = 0.0
+    clip = np.array([[1.2, 0.1, 0.0, 0.3], [0.0, 0.9, 0.2, -0.1],
+                     [0.1, 0.0, -0.5, 2.0], [0.0, 0.0, -1.0, 4.0]])
     a = np.deg2rad(33.0)
-    view = np.array([[np.cos(a), 0.0, np.sin(a), 1.5], [0.0, 1.0, 0.0, -2.0],
-                     [-np.sin(a), 0.0, np.cos(a), 7.0], [0.0, 0.0, 0.0, 1.0]])
-    lo, hi = bounds_in(view, pts)
-    q = pts @ view[:3, :3].T + view[:3, 3]
-    np.testing.assert_allclose(lo, q.min(axis=0), rtol=1e-14, atol=1e-12)
-    np.testing.assert_allclose(hi, q.max(axis=0), rtol=1e-14, atol=1e-12)
+    rot = np.array([[np.cos(a), 0.0, np.sin(a), 1.5], [0.0, 1.0, 0.0, -2.0],
+                    [-np.sin(a), 0.0, np.cos(a), 7.0], [0.0, 0.0, 0.0, 1.0]])
+    views = np.stack([np.eye(4), rot])
+    count, lo, hi = visible_bounds(depth, clip, views)
+    pts = _numpy_visible_points(depth, clip)
+    assert count == len(pts) == h * w - 1 - 10 * 15
+    for k, v in enumerate(views):
+        q = pts @ v[:3, :3].T + v[:3, 3]
+        np.testing.assert_allclose(lo[k], q.min(axis=0), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(hi[k], q.max(axis=0), rtol=1e-12, atol=1e-12)
+
+
+def test_visible_bounds_of_an_empty_frame():
+    count, lo, hi = visible_bounds(np.zeros((4, 5, 1), np.float32), np.eye(4), np.eye(4)[None])
+    assert count == 0 and (lo == np.inf).all() and (hi == -np.inf).all()

@@ -110,7 +110,7 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
     receivers = None
     if any(l.shadow.technique != "none" for l in scene.lights):
         with timer("receivers"):
-            receivers = shadows.visible_points(vis, view)
+            receivers = shadows.find_receivers(scene.lights, vis.depth, view.clip_from_world)
     setup = shadows.setup_shadows(scene, geom, receivers, "light_depth" in plan.aovs, timer)
     bvh = None
     if any(l.shadow.technique == "raytraced" for l in scene.lights) and geom.triangle_count:
@@ -186,6 +186,8 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
         "samples": samples,
         "threads": threads_used,
         "shadows": setup.passes,
+        # light -> seconds of the depth raster(s) alone, within passes["shadow:<light>"]
+        "shadow_depth_pass": {k: round(v, 6) for k, v in setup.depth_seconds.items()},
         "tessellated": tessellated,
         "shadow_cameras": setup.cameras,
         "memory": {

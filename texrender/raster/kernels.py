@@ -33,8 +33,7 @@ import math
 import numpy as np
 from numba import get_thread_id
 
-from texrender.jit import (exact_parallel_kernel, inline_kernel, kernel, parallel_kernel,
-                           prange)
+from texrender.jit import exact_kernel, inline_kernel, kernel, parallel_kernel, prange
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS  # fixed-point steps per pixel
@@ -491,12 +490,14 @@ def _edge_span(e, a, p0, lo, hi):
 
 
 @inline_kernel
-def _depth_test(row_d, row_i, j, inside, zf, tri):
-    """Keep sample j of a row when inside and strictly nearer; stores without a branch."""
+def _depth_test(row_d, row_i, j, inside, zf, tri, with_ids):
+    """Keep sample j of a row when inside and strictly nearer; stores without a branch. A
+    depth-only pass (``with_ids`` False) never touches ``row_i``."""
     old = row_d[j]
     win = inside & (zf > old)
     row_d[j] = zf if win else old
-    row_i[j] = tri if win else row_i[j]
+    if with_ids:
+        row_i[j] = tri if win else row_i[j]
 
 
 RASTER_BLOCK = 256  # tile-list entries gathered, then set up by one vector loop
@@ -684,7 +685,7 @@ _LOWEST_BIT = np.array([(m & -m).bit_length() - 1 if m else 0 for m in range(256
 
 
 @inline_kernel
-def _small_draw(gi, ti, tz, q, row_len, d, ii):
+def _small_draw(gi, ti, tz, q, row_len, d, ii, with_ids):
     """Depth tests of the small path for entry q into the flat buffers d/ii: one per covered
     pixel of the box (a small triangle covers about one sample)."""
     tri = gi[_G_TRI * RASTER_BLOCK + q]
@@ -694,7 +695,7 @@ def _small_draw(gi, ti, tz, q, row_len, d, ii):
         k = _LOWEST_BIT[m]
         m &= m - 1
         j = base + np.uint64((k // _BOX_W) * row_len + k % _BOX_W)
-        _depth_test(d, ii, j, True, tz[k * RASTER_BLOCK + q], tri)
+        _depth_test(d, ii, j, True, tz[k * RASTER_BLOCK + q], tri, with_ids)
 
 
 @inline_kernel
@@ -709,7 +710,7 @@ def _sample_row(X, Y, X0, Y0, X1, Y1, X2, Y2, b0, b1, b2, z0, zy):
 
 @inline_kernel
 def _row_4_samples(row_d, row_i, py, px0, px1, X0, Y0, X1, Y1, X2, Y2, b0, b1, b2, z0, zx, zy,
-                   pattern, short, tri):
+                   pattern, short, tri, with_ids):
     """One row of a triangle at 4 samples, pixel by pixel: the four samples of a pixel are
     contiguous, and with the sample count fixed the loop vectorises (instead of four strided
     passes). Edge functions are evaluated at every pixel (e + a * q); a row longer than
@@ -745,18 +746,18 @@ def _row_4_samples(row_d, row_i, py, px0, px1, X0, Y0, X1, Y1, X2, Y2, b0, b1, b
         s1 = a1 * q
         s2 = a2 * q
         _depth_test(d, ii, 4 * k, ((e00 + s0) | (e10 + s1) | (e20 + s2)) >= 0,
-                    np.float32(zr0 + zx * np.float64(xo0 + dx)), tri)
+                    np.float32(zr0 + zx * np.float64(xo0 + dx)), tri, with_ids)
         _depth_test(d, ii, 4 * k + 1, ((e01 + s0) | (e11 + s1) | (e21 + s2)) >= 0,
-                    np.float32(zr1 + zx * np.float64(xo1 + dx)), tri)
+                    np.float32(zr1 + zx * np.float64(xo1 + dx)), tri, with_ids)
         _depth_test(d, ii, 4 * k + 2, ((e02 + s0) | (e12 + s1) | (e22 + s2)) >= 0,
-                    np.float32(zr2 + zx * np.float64(xo2 + dx)), tri)
+                    np.float32(zr2 + zx * np.float64(xo2 + dx)), tri, with_ids)
         _depth_test(d, ii, 4 * k + 3, ((e03 + s0) | (e13 + s1) | (e23 + s2)) >= 0,
-                    np.float32(zr3 + zx * np.float64(xo3 + dx)), tri)
+                    np.float32(zr3 + zx * np.float64(xo3 + dx)), tri, with_ids)
 
 
 @inline_kernel
 def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, width,
-                   height, span, pattern, tiny, short, depth, ids):
+                   height, span, pattern, tiny, short, depth, ids, with_ids):
     """The general path for one counter-clockwise triangle in a tile (see raster_kernel)."""
     n_samples = pattern.shape[0]
     step = np.int64(SUBPIXEL)
@@ -810,13 +811,13 @@ def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, 
             ja = px0 * n_samples + s
             jb = px1 * n_samples + s
             _depth_test(row_da, row_ia, ja, ((r0a - c0a) | (r1a - c1a) | (r2a - c2a)) >= 0,
-                        np.float32(zra + zx * dxa), tri)
+                        np.float32(zra + zx * dxa), tri, with_ids)
             _depth_test(row_da, row_ia, jb, ((r0a - c0b) | (r1a - c1b) | (r2a - c2b)) >= 0,
-                        np.float32(zra + zx * dxb), tri)
+                        np.float32(zra + zx * dxb), tri, with_ids)
             _depth_test(row_db, row_ib, ja, ((r0b - c0a) | (r1b - c1a) | (r2b - c2a)) >= 0,
-                        np.float32(zrb + zx * dxa), tri)
+                        np.float32(zrb + zx * dxa), tri, with_ids)
             _depth_test(row_db, row_ib, jb, ((r0b - c0b) | (r1b - c1b) | (r2b - c2b)) >= 0,
-                        np.float32(zrb + zx * dxb), tri)
+                        np.float32(zrb + zx * dxb), tri, with_ids)
         return
     a0 = -dy0 * step
     a1 = -dy1 * step
@@ -827,7 +828,7 @@ def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, 
         row_i = ids[py]
         if n_samples == 4:
             _row_4_samples(row_d, row_i, py, px0, px1, X0, Y0, X1, Y1, X2, Y2, b0, b1, b2, z0,
-                           zx, zy, pattern, short, tri)
+                           zx, zy, pattern, short, tri, with_ids)
             continue
         for s in range(n_samples):
             X = (px0 << SUBPIXEL_BITS) + pattern[s, 0]
@@ -840,7 +841,8 @@ def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, 
             if by_pixel:
                 for q in range(px1 - px0 + 1):
                     _depth_test(row_d, row_i, (px0 + q) * n_samples + s, (e0 | e1 | e2) >= 0,
-                                np.float32(zrow + zx * np.float64(X - X0 + q * step)), tri)
+                                np.float32(zrow + zx * np.float64(X - X0 + q * step)), tri,
+                                with_ids)
                     e0 += a0
                     e1 += a1
                     e2 += a2
@@ -856,16 +858,19 @@ def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, 
                 i1 = row_i[lo:hi + 1]
                 for q in range(hi - lo + 1):
                     _depth_test(d1, i1, q, True,
-                                np.float32(zrow + zx * np.float64(x_lo + q * step)), tri)
+                                np.float32(zrow + zx * np.float64(x_lo + q * step)), tri,
+                                with_ids)
                 continue
             for q in range(hi - lo + 1):
                 _depth_test(row_d, row_i, (lo + q) * n_samples + s, True,
-                            np.float32(zrow + zx * np.float64(x_lo + q * step)), tri)
+                            np.float32(zrow + zx * np.float64(x_lo + q * step)), tri,
+                            with_ids)
 
 
 @parallel_kernel
 def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, tile_list,
-                  tiles_x, width, height, pattern, span, tiny, short, scratch, depth, ids):
+                  tiles_x, width, height, pattern, span, tiny, short, scratch, depth, ids,
+                  linear, base, c2):
     """Clear each tile of depth/ids to 0 / -1, then rasterize its binned triangles.
 
     depth/ids are (H, W * S) views of the (H, W, S) buffers; scratch is the five per-thread
@@ -878,6 +883,11 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
     `short` pixels step the edge functions pixel by pixel; longer rows solve each edge for its
     pixel span. Clearing here is the buffers' first touch: spread over the threads, and the
     tile is in cache when its triangles are drawn.
+
+    ``linear[LIN_MODE]`` != 0 makes it a light's depth pass (one sample): ``ids`` is not
+    written (it may have no columns), and each finished tile, still in cache, is converted in
+    place to linear depth by _linear_tile (``linear``, ``base``, ``c2`` as it describes).
+    Skipping the ids buffer and the separate conversion pass halves the pass's memory traffic.
     """
     n_tiles = tile_start.shape[0] - 1
     n_samples = pattern.shape[0]
@@ -885,6 +895,8 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
     flat_d = depth.reshape(-1)
     flat_i = ids.reshape(-1)
     small_path = (tiny & 2) != 0 and n_samples == 1
+    depth_only = linear[LIN_MODE] != 0.0
+    with_ids = not depth_only
     for tile in prange(n_tiles):
         tx0 = (tile % tiles_x) * TILE
         ty0 = (tile // tiles_x) * TILE
@@ -892,10 +904,12 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
         ty1 = _min(ty0 + TILE, height) - 1
         for py in range(ty0, ty1 + 1):
             clear_d = depth[py, tx0 * n_samples:(tx1 + 1) * n_samples]
-            clear_i = ids[py, tx0 * n_samples:(tx1 + 1) * n_samples]
             for q in range(clear_d.shape[0]):
                 clear_d[q] = np.float32(0.0)
-                clear_i[q] = -1
+            if with_ids:
+                clear_i = ids[py, tx0 * n_samples:(tx1 + 1) * n_samples]
+                for q in range(clear_i.shape[0]):
+                    clear_i[q] = -1
         thread = get_thread_id()
         gi = scratch[0][thread]
         gz = scratch[1][thread]
@@ -913,7 +927,7 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
                              pattern, row_len)
             for q in range(n):
                 if small_path and ti[_T_FLAGS * RASTER_BLOCK + q] != 0:
-                    _small_draw(gi, ti, tz, q, row_len, flat_d, flat_i)
+                    _small_draw(gi, ti, tz, q, row_len, flat_d, flat_i, with_ids)
                     continue
                 _draw_triangle(np.int64(gi[_G_X0 * RASTER_BLOCK + q]),
                                np.int64(gi[_G_Y0 * RASTER_BLOCK + q]),
@@ -924,34 +938,53 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
                                np.float64(gz[q]), np.float64(gz[RASTER_BLOCK + q]),
                                np.float64(gz[2 * RASTER_BLOCK + q]),
                                gi[_G_TRI * RASTER_BLOCK + q], tx0, tx1, ty0,
-                               ty1, width, height, span, pattern, tiny & 1, short, depth, ids)
+                               ty1, width, height, span, pattern, tiny & 1, short, depth, ids,
+                               with_ids)
+        if depth_only:
+            _linear_tile(depth, tx0, tx1, ty0, ty1, linear, base, c2)
 
 
-@exact_parallel_kernel
-def linear_depth_kernel(z, ortho, near, far, base, c2, empty, out):
-    """Linear depth (world units) from reversed NDC depth ``z`` (res, res) into ``out``;
-    texels nothing covers get ``empty``.
+# The depth pass's conversion parameters, float64 array `linear` of raster_kernel.
+LIN_MODE, LIN_ORTHO, LIN_NEAR, LIN_FAR, LIN_EMPTY = range(5)
+LIN_SIZE = 5
+
+
+@exact_kernel
+def _linear_tile(depth, tx0, tx1, ty0, ty1, linear, base, c2):
+    """Convert the tile's reversed NDC depths in place to linear depth (world units); texels
+    nothing covers get ``linear[LIN_EMPTY]``.
 
     Orthographic: depth along the light. Perspective: radial distance from the light, the
     planar depth times sqrt(1 + x^2 + y^2) at the texel centre's view-plane position (x, y)
     with ``base[x] = 1 + x^2`` and ``c2[y] = y^2`` (the same metric on every cube face).
-    float64 arithmetic, rounded to float32 where the map stores it, without fastmath: the
-    result is bit-identical to the same expressions evaluated by NumPy.
+    float64 arithmetic, rounded to float32 where the map stores it. LLVM inlines this into
+    raster_kernel, whose fastmath contracts a * b + c into an FMA; ``span`` is therefore
+    rounded to float32, which makes ``z * span`` (two 24-bit significands) exact in float64,
+    so a fused and an unfused multiply-add round alike and the result is bit-identical to the
+    same expressions evaluated by NumPy (tests/test_shadow_passes.py). The rounding moves a
+    depth by at most 6e-8 of the range, what the float32 z already carries.
     """
-    res = z.shape[0]
-    span = far - near
+    ortho = linear[LIN_ORTHO] != 0.0
+    near = linear[LIN_NEAR]
+    far = linear[LIN_FAR]
+    empty = np.float32(linear[LIN_EMPTY])
+    span = np.float64(np.float32(far - near))
     nf = near * far
-    for y in prange(res):
-        zr = z[y]
-        orow = out[y]
-        cy2 = c2[y]
-        for x in range(res):
-            zz = np.float64(zr[x])
-            if zz > 0.0:
-                if ortho:
-                    orow[x] = np.float32(far - zz * span)
-                else:
-                    d = np.float32(nf / max(zz * span + near, 1e-300))
-                    orow[x] = np.float32(np.float64(d) * math.sqrt(base[x] + cy2))
-            else:
-                orow[x] = empty
+    b = base[tx0:tx1 + 1]
+    # Straight-line loop bodies over slices from 0 (selects, no branches): they vectorise.
+    for y in range(ty0, ty1 + 1):
+        row = depth[y, tx0:tx1 + 1]
+        if ortho:
+            for x in range(row.shape[0]):
+                zz = np.float64(row[x])
+                v = np.float32(far - zz * span)
+                row[x] = v if zz > 0.0 else empty
+        else:
+            cy2 = c2[y]
+            for x in range(row.shape[0]):
+                zz = np.float64(row[x])
+                den = zz * span + near
+                den = den if den > 1e-300 else 1e-300
+                d = np.float32(nf / den)
+                v = np.float32(np.float64(d) * math.sqrt(b[x] + cy2))
+                row[x] = v if zz > 0.0 else empty

@@ -99,6 +99,53 @@ def rasterize(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.nd
     buffer of an earlier call, is reused (and overwritten) when its shape matches: passes that
     render many views (cube shadow maps) then touch fresh pages once.
     """
+    # Uninitialised: raster_kernel clears each tile itself (the pages' first touch, in
+    # parallel, leaving the tile in cache for its triangles).
+    if out is not None and out.depth.shape == (height, width, samples):
+        depth, ids = out.depth, out.ids
+    else:
+        depth = np.empty((height, width, samples), dtype=np.float32)
+        ids = np.empty((height, width, samples), dtype=np.int32)
+    linear = np.zeros(K.LIN_SIZE, dtype=np.float64)  # LIN_MODE 0: the camera pass
+    no_rows = np.zeros(1, dtype=np.float64)
+    counts = _draw(positions, indices, clip_from_world, width, height, samples, tri_cull,
+                   depth.reshape(height, width * samples), ids.reshape(height, width * samples),
+                   linear, no_rows, no_rows)
+    if counts is None:
+        ids.fill(-1)
+        return VisibilityBuffer(ids, depth, 0, 0, 0)
+    return VisibilityBuffer(ids, depth, *counts)
+
+
+def rasterize_depth(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.ndarray,
+                    res: int, ortho: bool, near: float, far: float, scale: float,
+                    empty: float, out: np.ndarray) -> np.ndarray:
+    """A light's depth pass: the same raster routine at one sample, writing the *linear*
+    depth of the nearest surface straight into ``out`` (res, res) float32 and no triangle ids.
+
+    Orthographic maps (``ortho``) hold depth along the light, perspective maps the radial
+    distance from the light (``scale`` = tan of the half field of view); texels nothing covers
+    get ``empty``. ``near``/``far`` are the projection's planes. Each tile is converted while it
+    is in cache (raster_kernel, _linear_tile), bit-identical to converting rasterize()'s
+    reversed NDC depth with NumPy.
+    """
+    linear = np.zeros(K.LIN_SIZE, dtype=np.float64)
+    linear[K.LIN_MODE] = 1.0
+    linear[K.LIN_ORTHO] = 1.0 if ortho else 0.0
+    linear[K.LIN_NEAR] = near
+    linear[K.LIN_FAR] = far
+    linear[K.LIN_EMPTY] = empty
+    c2 = (((np.arange(res) + 0.5) / res * 2.0 - 1.0) * scale) ** 2
+    if _draw(positions, indices, clip_from_world, res, res, 1, None, out,
+             np.empty((res, 0), dtype=np.int32), linear, 1.0 + c2, c2) is None:
+        out.fill(np.float32(empty))
+    return out
+
+
+def _draw(positions, indices, clip_from_world, width, height, samples, tri_cull, depth, ids,
+          linear, base, c2):
+    """Set up, bin and draw the triangles into ``depth``/``ids`` (H, W * S); returns
+    (triangles in, drawn, clipped), or None (buffers untouched) when there are none."""
     positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
     # Unsigned: kernels index vertices without negative-index wraparound code (a negative
     # int32 becomes a huge uint32, which bin_count_kernel drops as out of range).
@@ -112,18 +159,9 @@ def rasterize(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.nd
     span = np.array([pattern[:, 0].min(), pattern[:, 0].max(),
                      pattern[:, 1].min(), pattern[:, 1].max()], dtype=np.int64)
     threads = numba.config.NUMBA_NUM_THREADS  # per-thread scratch, indexed by thread id
-
-    # Uninitialised: raster_kernel clears each tile itself (the pages' first touch, in
-    # parallel, leaving the tile in cache for its triangles).
-    if out is not None and out.depth.shape == (height, width, samples):
-        depth, ids = out.depth, out.ids
-    else:
-        depth = np.empty((height, width, samples), dtype=np.float32)
-        ids = np.empty((height, width, samples), dtype=np.int32)
     if n_tris == 0:
         depth.fill(0.0)
-        ids.fill(-1)
-        return VisibilityBuffer(ids, depth, 0, 0, 0)
+        return None
 
     vtx = np.empty((positions.shape[0], 4), dtype=np.int32)
     vz = np.empty(positions.shape[0], dtype=np.float32)
@@ -179,6 +217,5 @@ def rasterize(positions: np.ndarray, indices: np.ndarray, clip_from_world: np.nd
     tiny = _TINY | (2 if _TINY and width * height < 2**31 else 0)
     K.raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, tile_list,
                     tiles_x, width, height, pattern, span, tiny, _SHORT_ROW, raster_scratch,
-                    depth.reshape(height, width * samples),
-                    ids.reshape(height, width * samples))
-    return VisibilityBuffer(ids, depth, n_tris, drawn + n_pieces, n_clip)
+                    depth, ids, linear, base, c2)
+    return n_tris, drawn + n_pieces, n_clip

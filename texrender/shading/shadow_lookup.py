@@ -158,11 +158,13 @@ def _frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz):
     res = table[i, S.SH_RES]
     scale = table[i, S.SH_SCALE]
     face = 0
-    if table[i, S.SH_FACES] == 6.0:
-        face = cube_face(px - lpx, py - lpy, pz - lpz)
-    vx, vy, vz = _view(table, i, face, px, py, pz)
-    d = -vz
-    tw = 2.0 * scale / res * (1.0 if ortho else max(d, 1e-30))
+    tw = 2.0 * scale / res  # texel world size: orthographic maps, everywhere
+    if not ortho:
+        # Perspective: times the depth, before the offset moves the point.
+        if table[i, S.SH_FACES] == 6.0:
+            face = cube_face(px - lpx, py - lpy, pz - lpz)
+        vx, vy, vz = _view(table, i, face, px, py, pz)
+        tw *= max(-vz, 1e-30)
     off = table[i, S.SH_NORMAL_BIAS] * tw
     px += gx * off
     py += gy * off

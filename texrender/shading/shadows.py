@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,6 +66,9 @@ class ShadowSetup:
     light_depth: dict[str, np.ndarray] = field(default_factory=dict)  # AOV images per light
     passes: dict[str, str] = field(default_factory=dict)              # light -> what ran
     cameras: dict[str, dict] = field(default_factory=dict)            # light -> shadow camera
+    # light -> seconds of its depth pass proper (the rasters, all faces), a part of its
+    # "shadow:<light>" pass, which also fits the camera and (vsm) builds the moments
+    depth_seconds: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
 
@@ -136,13 +140,37 @@ def _light_basis(direction):
 
 
 def _bounds_in(view: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) of the points' coordinates in ``view``."""
-    if len(points) <= 64:
-        q = points @ view[:3, :3].T + view[:3, 3]
-        return q.min(axis=0), q.max(axis=0)
-    from texrender.shading.receivers import bounds_in  # numba: only for many points
+    """(min, max) of the (few) points' coordinates in ``view``."""
+    q = points @ view[:3, :3].T + view[:3, 3]
+    return q.min(axis=0), q.max(axis=0)
 
-    return bounds_in(view, points)
+
+@dataclass
+class Receivers:
+    """What the camera sees, for fitting shadow cameras: ``count`` covered pixels, and the
+    bounds (lo, hi) of their world positions in each directional light's basis (``basis[i]``
+    for light i) and in world space (``world``; computed when a spot light casts shadows,
+    else empty: +inf, -inf)."""
+    count: int
+    world: tuple[np.ndarray, np.ndarray]
+    basis: dict[int, tuple[np.ndarray, np.ndarray]]
+
+
+def find_receivers(lights, depth: np.ndarray, clip_from_world: np.ndarray) -> Receivers:
+    """The visible surface's bounds from the camera pass's reversed-NDC ``depth`` (H, W, S),
+    in one pass over it (texrender/shading/receivers.py)."""
+    from texrender.shading.receivers import visible_bounds  # numba: only with shadows
+
+    ids = [i for i, l in enumerate(lights)
+           if l.type == "directional" and l.shadow.technique not in ("none", "raytraced")]
+    # World bounds only for spot cones (or to count pixels when nothing else is asked):
+    # every view is one more sweep over the frame.
+    world = not ids or any(l.type == "spot" and l.shadow.technique != "none" for l in lights)
+    views = [_light_basis(lights[i].direction)[1] for i in ids] + ([np.eye(4)] if world else [])
+    count, lo, hi = visible_bounds(depth, clip_from_world, np.stack(views))
+    inf = np.full(3, np.inf)
+    return Receivers(count, (lo[-1], hi[-1]) if world else (inf, -inf),
+                     {i: (lo[k], hi[k]) for k, i in enumerate(ids)})
 
 
 def _box_corners(bounds: np.ndarray) -> np.ndarray:
@@ -151,16 +179,17 @@ def _box_corners(bounds: np.ndarray) -> np.ndarray:
                      for z in (lo[2], hi[2])], dtype=np.float64)
 
 
-def _fit_directional(light, receivers: np.ndarray, scene_bounds: np.ndarray, res: int,
-                     margin_texels: float, warnings: list[str], geom=None):
+def _fit_directional(light, receivers: tuple[np.ndarray, np.ndarray], scene_bounds: np.ndarray,
+                     res: int, margin_texels: float, warnings: list[str], geom=None):
     """(camera_from_world, half_width, near, far) of a directional light's shadow camera.
 
-    The window is fitted to the visible receivers; its depth range runs from the farthest
+    The window is fitted to the visible receivers (``receivers``: their bounds in the light's
+    basis, Receivers.basis); its depth range runs from the farthest
     receiver to the nearest caster *over the window* (``geom``'s triangles clipped to it), so
     geometry far outside the window (a huge floor) cannot stretch the range and cost depth
     precision. Without ``geom`` the scene's bounding box bounds the casters."""
     d, view = _light_basis(light.direction)
-    rlo, rhi = _bounds_in(view, receivers)
+    rlo, rhi = receivers
     clo, chi = _bounds_in(view, _box_corners(scene_bounds))
     centre = 0.5 * (rlo[:2] + rhi[:2])
     half = 0.5 * max(rhi[0] - rlo[0], rhi[1] - rlo[1])
@@ -203,9 +232,9 @@ def _perspective_range(position, scene_bounds: np.ndarray):
     return near, far
 
 
-def _spot_reaches(light, receivers: np.ndarray) -> bool:
+def _spot_reaches(light, receivers: Receivers) -> bool:
     """Whether a spot's cone can touch the visible receivers' bounding sphere."""
-    lo, hi = _bounds_in(np.eye(4), receivers)
+    lo, hi = receivers.world
     c = 0.5 * (lo + hi)
     r = 0.5 * np.linalg.norm(hi - lo)
     p = np.asarray(light.position, dtype=np.float64)
@@ -221,26 +250,18 @@ def _spot_reaches(light, receivers: np.ndarray) -> bool:
 
 def _render_depth(geom, view: np.ndarray, proj: np.ndarray, res: int, ortho: bool,
                   near: float, far: float, scale: float, out: np.ndarray,
-                  scratch: dict) -> np.ndarray:
+                  clock: dict | None = None, name: str = "") -> np.ndarray:
     """Render one face's linear depth map into ``out`` (res, res): orthographic maps hold depth
-    along the light, perspective maps the radial distance from the light.
+    along the light, perspective maps the radial distance from the light. Depth only: no
+    triangle ids, and each tile is converted to linear depth while in cache. The seconds are
+    added to ``clock[name]``."""
+    from texrender.raster.rasterizer import rasterize_depth  # numba: only when a pass runs
 
-    ``scratch`` keeps the raster pass's visibility buffer of the last resolution used, so the
-    faces of a frame (and the next frame) reuse one buffer instead of touching fresh pages for
-    each; a new resolution replaces it, so a sweep over resolutions holds one buffer, not all.
-    """
-    from texrender.raster.kernels import linear_depth_kernel  # numba: only when a pass runs
-    from texrender.raster.rasterizer import rasterize
-
-    if res not in scratch:
-        scratch.clear()
-    vis = rasterize(geom.positions, geom.indices, proj @ view, res, res, 1,
-                    out=scratch.get(res))
-    scratch[res] = vis
-    c = ((np.arange(res) + 0.5) / res * 2.0 - 1.0) * scale
-    c2 = c ** 2
-    linear_depth_kernel(vis.depth.reshape(res, res), bool(ortho), float(near), float(far),
-                        1.0 + c2, c2, EMPTY_DEPTH, out)
+    t0 = time.perf_counter()
+    rasterize_depth(geom.positions, geom.indices, proj @ view, res, bool(ortho), float(near),
+                    float(far), float(scale), EMPTY_DEPTH, out)
+    if clock is not None:
+        clock[name] = clock.get(name, 0.0) + time.perf_counter() - t0
     return out
 
 
@@ -271,17 +292,17 @@ def _cross_layout(faces: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: bool,
+def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bool,
                   timer) -> ShadowSetup:
-    """Run every shadow pass the lights need; ``receivers`` are world points the camera sees
-    (None or empty: nothing visible, so no pass can matter)."""
+    """Run every shadow pass the lights need; ``receivers`` is what the camera sees
+    (find_receivers; None or empty: nothing visible, so no pass can matter)."""
     lights = scene.lights
     check_budget(lights)
     table = np.zeros((max(len(lights), 1), SH_SIZE), dtype=np.float64)
     jobs: list[tuple] = []  # the depth passes to run, once every light's camera is fitted
     offset = 0
     setup = ShadowSetup(table, np.zeros(1, dtype=np.float32))
-    visible = receivers is not None and len(receivers) > 0 and geom.triangle_count > 0
+    visible = receivers is not None and receivers.count > 0 and geom.triangle_count > 0
     for i, light in enumerate(lights):
         s = light.shadow
         row = table[i]
@@ -311,8 +332,8 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
         margin = s.kernel if s.technique in ("pcf", "vsm") else 2 * s.kernel
         with timer(f"shadow:{light.name}"):
             if light.type == "directional":
-                view, half, near, far = _fit_directional(light, receivers, geom.bounds, res,
-                                                         margin, setup.warnings, geom)
+                view, half, near, far = _fit_directional(light, receivers.basis[i], geom.bounds,
+                                                         res, margin, setup.warnings, geom)
                 proj = orthographic(2.0 * half, 1.0, near, far)
                 views, ortho, scale = [view], True, half
             else:
@@ -353,16 +374,16 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
         setup.passes[light.name] = f"{s.technique}, {kind} {res}x{res}"
     if not jobs:
         return setup
-    # One buffer for every map; each face's depth is written straight into its slice.
-    # Both it and the raster scratch are kept for the thread's next frame (see _reused).
+    # One buffer for every map; each face's depth is written straight into its slice, and
+    # kept for the thread's next frame (see _reused).
     maps = _reused("maps", offset)
-    scratch = _POOL.__dict__.setdefault("raster", {})
     for i, light, views, proj, ortho, near, far, scale, res, start, size in jobs:
         s = light.shadow
         with timer(f"shadow:{light.name}"):
             if s.technique == "vsm":
                 faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
-                                       np.empty((res, res), dtype=np.float32), scratch)
+                                       np.empty((res, res), dtype=np.float32),
+                                       setup.depth_seconds, light.name)
                          for v in views]
                 row = table[i]
                 finite = np.concatenate([m[m < EMPTY_DEPTH].ravel() for m in faces] + [[near]])
@@ -379,18 +400,10 @@ def setup_shadows(scene, geom, receivers: np.ndarray | None, want_light_depth: b
             else:
                 faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
                                        maps[start + f * res * res:start + (f + 1) * res * res]
-                                       .reshape(res, res), scratch)
+                                       .reshape(res, res), setup.depth_seconds, light.name)
                          for f, v in enumerate(views)]
         if want_light_depth:
             shown = [np.where(m < EMPTY_DEPTH, m, np.float32(far)) for m in faces]
             setup.light_depth[light.name] = shown[0] if len(shown) == 1 else _cross_layout(shown)
     setup.maps = maps
     return setup
-
-
-def visible_points(vis, view) -> np.ndarray:
-    """World positions (N, 3) of the nearest surface in every covered pixel of the camera
-    pass (texrender/shading/receivers.py)."""
-    from texrender.shading.receivers import visible_points as points  # numba: when needed
-
-    return points(vis.depth, view.clip_from_world)
