@@ -119,6 +119,14 @@ _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath=set(FASTMA
 kernel = numba.njit(**_OPTIONS)
 """Serial kernel or device function (inlined into callers by LLVM where small)."""
 
+device_kernel = numba.njit(_nrt=False, **_OPTIONS)
+"""Per-pixel device function that stays a real call (too big to inline), compiled without
+numba's reference counting. Numba increfs every array a function unpacks or branches over and
+decrefs it on exit; those are atomic read-modify-writes on the array's one counter, which the
+threads shading the same scene share, so the cache line bounces between cores on every call
+(``_lights``: 25 increfs and 71 decrefs in its machine code). The arrays are borrowed for the
+call; such a function must not allocate or return an array."""
+
 inline_kernel = numba.njit(inline="always", **_OPTIONS)
 """Device function inlined at numba-IR level into every caller. For big per-pixel helpers
 that take tuples of arrays: a real call would pass every array struct by value per pixel."""
@@ -126,10 +134,11 @@ that take tuples of arrays: a real call would pass every array struct by value p
 parallel_kernel = numba.njit(parallel=True, **_OPTIONS)
 """Kernel whose outer loop is a ``numba.prange`` over independent work items."""
 
-exact_parallel_kernel = numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-"""Parallel kernel without fastmath: IEEE operations in source order (no FMA contraction, no
+exact_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
+"""Serial kernel without fastmath: IEEE operations in source order (no FMA contraction, no
 reassociation), so its results equal the same expressions evaluated by NumPy bit for bit. For
-data conversions that must match a NumPy reference exactly."""
+data conversions that must match a NumPy reference exactly. A fastmath kernel may call it: the
+flags are per instruction, so its own code stays exact."""
 
 prange = numba.prange
 

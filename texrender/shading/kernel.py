@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from texrender.jit import inline_kernel, kernel, parallel_kernel, prange
+from texrender.jit import device_kernel, inline_kernel, kernel, parallel_kernel, prange
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -94,7 +94,7 @@ def _normalize(x, y, z, fx, fy, fz):
     return x * inv, y * inv, z * inv
 
 
-@kernel
+@device_kernel
 def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, shininess,
             day_night, night_r, night_g, night_b, overlap, night_gain, shadow, qx, qy, qz,
             gx, gy, gz, want_shadow, shadow_acc, test_acc, w, bumped):
