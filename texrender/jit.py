@@ -134,6 +134,10 @@ that take tuples of arrays: a real call would pass every array struct by value p
 parallel_kernel = numba.njit(parallel=True, **_OPTIONS)
 """Kernel whose outer loop is a ``numba.prange`` over independent work items."""
 
+parallel_device_kernel = numba.njit(parallel=True, _nrt=False, **_OPTIONS)
+"""A parallel kernel without reference counting, for per-pixel loops that pass many arrays
+to inlined device functions (see device_kernel): it must not allocate; scratch comes in."""
+
 exact_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 """Serial kernel without fastmath: IEEE operations in source order (no FMA contraction, no
 reassociation), so its results equal the same expressions evaluated by NumPy bit for bit. For

@@ -18,6 +18,7 @@ from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import shadows, tables
+from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.kernel import shade_kernel
 from texrender.textures import load_scene_textures
 
@@ -172,7 +173,9 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
                      (beauty, alpha, aov["depth"], aov["normal"], aov["uv"], aov["albedo"],
                       aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
                       aov["normal_geometric"], aov["tangent"], aov["height"],
-                      aov["normal_perturbed"], aov["reflection"]))
+                      aov["normal_perturbed"], aov["reflection"]),
+                     (np.zeros((height, max(len(scene.lights), 1) + 15), dtype=np.float32),
+                      np.empty((height, STACK_SIZE), dtype=np.int32)))
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:

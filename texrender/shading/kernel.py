@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from texrender.jit import device_kernel, inline_kernel, kernel, parallel_kernel, prange
+from texrender.jit import (device_kernel, inline_kernel, kernel, parallel_device_kernel,
+                           prange)
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -695,9 +696,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             np.float32(u1), np.float32(v1), level)
 
 
-@parallel_kernel
+@parallel_device_kernel
 def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags,
-                 out):
+                 out, scratch):
     """Shade the visibility buffer ``ids`` (H, W, S) into the buffers of ``out``.
 
     out = (beauty (H,W,3), alpha (H,W), depth (H,W), normal (H,W,3), uv (H,W,2),
@@ -706,6 +707,11 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     weighted), except depth, which is the nearest surface's. Each triangle in a pixel is
     shaded once (MSAA-style): at the pixel centre if it covers every sample, else at the
     centroid of the samples it covers.
+
+    ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
+    accumulators and BVH stack (a row owns its slice: race-free, deterministic). Compiled
+    without reference counting (jit.parallel_device_kernel): numba would otherwise incref and
+    decref, atomically, each of the ~25 arrays every shaded fragment passes to _fragment.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
@@ -728,11 +734,13 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     bg_g = params[T.P_BACKGROUND + 1]
     bg_b = params[T.P_BACKGROUND + 2]
     for y in prange(height):
-        # Per-row scratch for the shadow AOVs (a row owns it: race-free, deterministic).
-        shadow_acc = np.zeros(max(n_lights, 1), dtype=np.float32)
-        test_acc = np.zeros(3, dtype=np.float32)
-        extra_acc = np.zeros(12, dtype=np.float32)
-        stack = np.empty(STACK_SIZE, dtype=np.int32)
+        # Per-row scratch for the shadow and extra AOVs.
+        acc = scratch[0][y]
+        n_acc = max(n_lights, 1)
+        shadow_acc = acc[0:n_acc]
+        test_acc = acc[n_acc:n_acc + 3]
+        extra_acc = acc[n_acc + 3:n_acc + 15]
+        stack = scratch[1][y]
         row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
         for x in range(width):
             if want_shadow:
