@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from texrender.jit import inline_kernel, kernel
+from texrender.jit import device_kernel, inline_kernel, kernel
 from texrender.shading import shadows as S
 
 _GRAZING = 1e-3    # smallest |cos| between receiver normal and tap ray used for predictions:
@@ -250,7 +250,7 @@ def _bias(table, i, tw, gx, gy, gz, lx, ly, lz):
     return table[i, S.SH_BIAS] + table[i, S.SH_SLOPE_BIAS] * tw * slope
 
 
-@inline_kernel
+@device_kernel
 def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy, lpz,
                    want_code):
     """(visibility in [0, 1], shadow-test code) of light ``i`` at world point p.
@@ -259,6 +259,10 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
     towards the light; ``lp`` the light's position (perspective maps). Test codes: 0 lit,
     1 shadowed, 2 lit only thanks to the bias (the classic "almost the same" band); without
     ``want_code``, PCF and VSM skip that single compare and return code 0.
+
+    A real call (jit.device_kernel), not inlined into _lights: the shading time is the same
+    within noise, and the cold compile of the showcase 23 s shorter (159.5 -> 136.4 s;
+    _lights alone 45 -> 17 s plus 12 s for this function).
     """
     tech = int(table[i, S.SH_TECH])
     ortho = table[i, S.SH_ORTHO] != 0.0
