@@ -63,6 +63,9 @@ def test_directional_light_straight_down_parallel_to_default_up():
     result = texrender.render(scene)
     assert np.isfinite(result.image).all()
     assert result.stats["shadows"]["light0"].startswith("pcf, orthographic")
+    # The depth raster is timed on its own, as a part of the light's shadow pass.
+    depth = result.stats["shadow_depth_pass"]["light0"]
+    assert 0.0 < depth <= result.stats["passes"]["shadow:light0"]
 
 
 def test_grazing_floor_85_degrees_has_no_acne():
