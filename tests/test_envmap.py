@@ -764,3 +764,30 @@ def test_envmap_cli_does_not_import_numba():
             "print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ---------------------------------------------------------------- deferred (batched) lookups
+
+def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
+    """env_lookup_batch (the shading kernel's deferred mirror lookups) gives env_lookup's
+    colours exactly: random directions and cones from sub-texel to whole-map, both poles, the
+    longitude seam, and zero / non-finite directions (the mean)."""
+    rng = np.random.default_rng(11)
+    n = 5000
+    dirs = rng.normal(size=(n, 3))
+    dirs[:4] = [[0, 1, 0], [0, -1, 0], [0, 0, -1], [1e-3, 0.2, -1.0]]  # poles, seam
+    dirs[4] = 0.0
+    dirs[5] = [np.inf, 0.0, 1.0]
+    dirs[6] = [np.nan, 0.0, 1.0]
+    cones = (10.0 ** rng.uniform(-4.0, 0.5, n)).astype(F32)
+    ref = lookup(courtyard, dirs, cones)
+    rec = np.concatenate([dirs, cones[:, None]], axis=1).astype(F32)
+    chunk = 777  # several chunks, the last one partial
+    chunks = -(-n // chunk)
+    out = np.full((n, 3), np.nan, dtype=F32)
+    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec,
+                             np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
+    assert np.array_equal(out, ref)
+    assert np.isfinite(out).all()
+    mean = courtyard.data[em.ED_MEAN:em.ED_MEAN + 3]
+    assert np.array_equal(out[4], mean) and np.array_equal(out[6], mean)

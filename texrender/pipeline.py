@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 
+import numba
 import numpy as np
 
 from texrender.camera import camera_view
@@ -19,6 +20,7 @@ from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
+from texrender.shading.envmap import BATCH_WORK
 from texrender.shading.kernel import shade_kernel
 from texrender.textures import load_scene_textures
 
@@ -37,6 +39,19 @@ class _Timer:
             yield
         finally:
             self.passes[name] = self.passes.get(name, 0.0) + time.perf_counter() - t0
+
+
+def _shade_scratch(height: int, row_fragments: int, n_lights: int) -> tuple:
+    """shade_kernel's scratch (see its docstring): per row, accumulators and a BVH stack; per
+    thread, the row's deferred mirror lookups (at most one per pixel sample)."""
+    threads = numba.config.NUMBA_NUM_THREADS  # indexed by numba.get_thread_id()
+    n = max(row_fragments, 1)
+    return (np.zeros((height, max(n_lights, 1) + 15), dtype=np.float32),
+            np.empty((height, STACK_SIZE), dtype=np.int32),
+            np.empty((threads, n, 5), dtype=np.float32),
+            np.empty((threads, n), dtype=np.int32),
+            np.empty((threads, BATCH_WORK, n), dtype=np.float32),
+            np.empty((threads, n, 3), dtype=np.float32))
 
 
 def _aov_buffers(plan: Plan):
@@ -174,8 +189,7 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
                       aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
                       aov["normal_geometric"], aov["tangent"], aov["height"],
                       aov["normal_perturbed"], aov["reflection"]),
-                     (np.zeros((height, max(len(scene.lights), 1) + 15), dtype=np.float32),
-                      np.empty((height, STACK_SIZE), dtype=np.int32)))
+                     _shade_scratch(height, width * samples, len(scene.lights)))
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from texrender.errors import ImageError, SceneError
-from texrender.jit import kernel, parallel_kernel, prange
+from texrender.jit import device_kernel, inline_kernel, kernel, parallel_kernel, prange
 from texrender.textures import envmaps as em
 
 # info row 0: the header.
@@ -373,28 +373,14 @@ def _rim_blend(data, square, p, r, g, b):
     return _lerp3(rr, rg, rb, r, g, b, q * q * (np.float32(3.0) - _TWO * q))
 
 
-@kernel
-def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
-    """Filtered RGB for direction d and a footprint of ``cone_width`` radians (the full
-    angle of the pixel's reflection cone): trilinear in the MIP levels. d is in world space,
-    or with ``world=False`` in the map's own space (eye space for a sphere map)."""
-    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, world)
-    square = env_info[0, EI_KIND] == KIND_SPHERE
-    n_levels = env_info[0, EI_MIP_LEVELS]
-    w0 = env_info[1, EL_WIDTH]
-    h0 = env_info[1, EL_HEIGHT]
-    p = _ONE
-    if square:
-        a, b, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
-    else:
-        a, b = _latlong_coords(x, y, z)
-        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels: pi/H rad
-    level, t = _pick_level(f, n_levels)
+@inline_kernel
+def _mip_fetch(env_data, env_info, a, b, level, t, square):
+    """Bilinear RGB at (a, b) of MIP level ``level``, blended by ``t`` with level + 1 (read
+    only when t > 0): (u, v) of lat-long levels, or (s, t) of sphere-map levels (``square``).
+    Inlined into its callers at numba-IR level, so its array reads are theirs."""
     r = g = bl = _ZERO
     one = np.uint64(1)
     two = np.uint64(2)
-    # The texel fetches are spelled out here and below rather than a helper: LLVM would not
-    # inline a helper taking the array (see the section comment).
     for k in range(2 if t > _ZERO else 1):
         row = 1 + level + k
         base = env_info[row, EL_OFFSET]
@@ -418,6 +404,27 @@ def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
             r, g, bl = cr, cg, cb
         else:
             r, g, bl = _lerp3(r, g, bl, cr, cg, cb, t)
+    return r, g, bl
+
+
+@kernel
+def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
+    """Filtered RGB for direction d and a footprint of ``cone_width`` radians (the full
+    angle of the pixel's reflection cone): trilinear in the MIP levels. d is in world space,
+    or with ``world=False`` in the map's own space (eye space for a sphere map)."""
+    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, world)
+    square = env_info[0, EI_KIND] == KIND_SPHERE
+    n_levels = env_info[0, EI_MIP_LEVELS]
+    w0 = env_info[1, EL_WIDTH]
+    h0 = env_info[1, EL_HEIGHT]
+    p = _ONE
+    if square:
+        a, b, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
+    else:
+        a, b = _latlong_coords(x, y, z)
+        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels: pi/H rad
+    level, t = _pick_level(f, n_levels)
+    r, g, bl = _mip_fetch(env_data, env_info, a, b, level, t, square)
     r, g, bl = _rim_blend(env_data, square, p, r, g, bl)
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     if not ok:
@@ -502,7 +509,63 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
     return _lerp3(ar, ag, ab, br, bg, bb, w_b)
 
 
+# ---------------------------------------------------------------- deferred lookups
+
+# Fields of the batch's float32 work rows (one column per lookup).
+BW_U, BW_V, BW_F, BW_OK = range(4)
+BATCH_WORK = 4
+
+
+@device_kernel
+def env_lookup_batch(env_data, env_info, rec, n, work, out):
+    """``out[k] = env_lookup(rec[k, 0:3], rec[k, 3])`` for the first ``n`` records of a
+    lat-long environment (``info`` kind KIND_LATLONG: lat-long and cube maps).
+
+    The shading kernel collects a row's mirror reflections and looks them up here, after the
+    row: the direction-to-(u, v) maths (rotation, two arctangent polynomials, a square root,
+    two divisions: most of a lookup) then runs in one straight-line loop over the records,
+    which vectorises, instead of one long dependency chain per pixel; the texel fetches
+    follow in a second loop. ``work`` is (BATCH_WORK, >= n) float32 scratch. Vector square
+    roots and divisions may round differently from scalar ones (fastmath), so the results
+    match env_lookup's to about 1e-6 relative (tests/test_envmap.py).
+    """
+    wu = work[BW_U, 0:n]
+    wv = work[BW_V, 0:n]
+    wf = work[BW_F, 0:n]
+    wok = work[BW_OK, 0:n]
+    recs = rec[0:n]
+    h0 = env_info[1, EL_HEIGHT]
+    scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
+    for k in range(n):
+        ok, x, y, z, n2 = _map_direction(env_data, recs[k, 0], recs[k, 1], recs[k, 2], True)
+        a, b = _latlong_coords(x, y, z)
+        wu[k] = a
+        wv[k] = b
+        wf[k] = recs[k, 3] * scale
+        wok[k] = _ONE if ok else _ZERO
+    n_levels = env_info[0, EI_MIP_LEVELS]
+    mr, mg, mb = _rgb(env_data, ED_MEAN)
+    for k in range(n):
+        level, t = _pick_level(wf[k], n_levels)
+        r, g, b = _mip_fetch(env_data, env_info, wu[k], wv[k], level, t, False)
+        ok = wok[k] != _ZERO
+        out[k, 0] = r if ok else mr
+        out[k, 1] = g if ok else mg
+        out[k, 2] = b if ok else mb
+
+
 # ---------------------------------------------------------------- batch kernels
+
+@parallel_kernel
+def env_lookup_batch_many(env_data, env_info, rec, work, out, chunk):
+    """env_lookup_batch over ``rec`` in chunks of ``chunk`` records (work: (chunks,
+    BATCH_WORK, chunk)), for tests and benchmarks."""
+    n = rec.shape[0]
+    for c in prange(work.shape[0]):
+        lo = c * chunk
+        hi = min(lo + chunk, n)
+        env_lookup_batch(env_data, env_info, rec[lo:hi], hi - lo, work[c], out[lo:hi])
+
 
 @parallel_kernel
 def env_lookup_many(env_data, env_info, dirs, cones, out):

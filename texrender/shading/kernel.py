@@ -16,13 +16,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import get_thread_id
 
 from texrender.jit import (device_kernel, inline_kernel, kernel, parallel_device_kernel,
                            prange)
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (box_project, env_lookup, env_lookup_roughness, reflect,
+from texrender.shading.envmap import (EI_KIND, KIND_LATLONG, box_project, env_lookup,
+                                      env_lookup_batch, env_lookup_roughness, reflect,
                                       reflect_derivative, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility
 from texrender.textures.sampling import mip_level, sample
@@ -383,7 +385,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             or not abs(dn) > 1e-7 * scale_n * math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
             or not abs(dist) > 1e-7 * scale_n * math.sqrt(_dot(ex, ey, ez, ex, ey, ez))):
         z = np.float32(0.0)
-        return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z
+        return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z
     inv_nn = 1.0 / nn
     inv_dn = 1.0 / dn
     a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
@@ -626,6 +628,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
+    # A deferred mirror lookup: weight f (0: none), direction, cone.
+    d_f = np.float32(0.0)
+    d_x = d_y = d_z = d_cone = np.float32(0.0)
     strength = mat_f[m, T.MAT_REFLECT]
     if extra or strength > 0.0:
         # r = 2(n.v)n - v: the reflection AOV shows it with or without an environment.
@@ -672,11 +677,15 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                                 env_p[T.E_CENTRE:T.E_CENTRE + 3])
                 cone *= cs
             rough = mat_f[m, T.MAT_ROUGHNESS]
+            # A mirror lookup in lat-long levels is deferred to the end of the row
+            # (env_lookup_batch): the caller adds f times its colour.
+            defer = not (rough > 0.0) and env_info[0, EI_KIND] == KIND_LATLONG
+            cr = cg = cb = np.float32(0.0)
             if rough > 0.0:
                 cr, cg, cb = env_lookup_roughness(env_data, env_info, np.float32(qrx),
                                                   np.float32(qry), np.float32(qrz), rough,
                                                   np.float32(cone))
-            else:
+            elif not defer:
                 cr, cg, cb = env_lookup(env_data, env_info, np.float32(qrx), np.float32(qry),
                                         np.float32(qrz), np.float32(cone))
             f = strength
@@ -688,12 +697,18 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lr = lr * keep + np.float32(f) * cr
             lg = lg * keep + np.float32(f) * cg
             lb = lb * keep + np.float32(f) * cb
+            if defer:
+                d_f = np.float32(f)
+                d_x = np.float32(qrx)
+                d_y = np.float32(qry)
+                d_z = np.float32(qrz)
+                d_cone = np.float32(cone)
     if extra:
         extra_acc[8] += w * np.float32(rx_)
         extra_acc[9] += w * np.float32(ry_)
         extra_acc[10] += w * np.float32(rz_)
     return (lr, lg, lb, np.float32(t), nxf, nyf, nzf, np.float32(u), np.float32(v), ar, ag, ab,
-            np.float32(u1), np.float32(v1), level)
+            np.float32(u1), np.float32(v1), level, d_f, d_x, d_y, d_z, d_cone)
 
 
 @parallel_device_kernel
@@ -709,9 +724,13 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     centroid of the samples it covers.
 
     ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
-    accumulators and BVH stack (a row owns its slice: race-free, deterministic). Compiled
-    without reference counting (jit.parallel_device_kernel): numba would otherwise incref and
-    decref, atomically, each of the ~25 arrays every shaded fragment passes to _fragment.
+    accumulators and BVH stack (a row owns its slice: race-free, deterministic); then, per
+    thread (leading axis; a row is shaded by one thread), for the row's deferred mirror
+    lookups: float32 (T, N, 5) records (direction, cone, weight), int32 (T, N) their pixel
+    columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results,
+    N >= W * S. Compiled without reference counting (jit.parallel_device_kernel): numba would
+    otherwise incref and decref, atomically, each of the ~25 arrays every shaded fragment
+    passes to _fragment.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
@@ -741,6 +760,10 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
         test_acc = acc[n_acc:n_acc + 3]
         extra_acc = acc[n_acc + 3:n_acc + 15]
         stack = scratch[1][y]
+        thread = get_thread_id()
+        rec = scratch[2][thread]
+        rec_x = scratch[3][thread]
+        n_rec = 0
         row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
         for x in range(width):
             if want_shadow:
@@ -798,6 +821,14 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                               extra_acc, env)
                 if f[3] < np.float32(0.0):
                     continue  # edge-on or degenerate: the samples see past it
+                if f[15] > np.float32(0.0):
+                    rec[n_rec, 0] = f[16]
+                    rec[n_rec, 1] = f[17]
+                    rec[n_rec, 2] = f[18]
+                    rec[n_rec, 3] = f[19]
+                    rec[n_rec, 4] = w * f[15]
+                    rec_x[n_rec] = x
+                    n_rec += 1
                 r += w * f[0]
                 g += w * f[1]
                 b += w * f[2]
@@ -871,3 +902,13 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                     aov_npert[y, x, 0] = anx
                     aov_npert[y, x, 1] = any_
                     aov_npert[y, x, 2] = anz
+        if n_rec > 0:
+            # The row's mirror reflections, looked up together.
+            rgb = scratch[5][thread]
+            env_lookup_batch(env_data, env_info, rec, n_rec, scratch[4][thread], rgb)
+            for k in range(n_rec):
+                xk = rec_x[k]
+                wk = rec[k, 4]
+                beauty[y, xk, 0] += wk * rgb[k, 0]
+                beauty[y, xk, 1] += wk * rgb[k, 1]
+                beauty[y, xk, 2] += wk * rgb[k, 2]
