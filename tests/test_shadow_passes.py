@@ -109,3 +109,41 @@ def test_visible_bounds_equal_numpy_in_every_view():
 def test_visible_bounds_of_an_empty_frame():
     count, lo, hi = visible_bounds(np.zeros((4, 5, 1), np.float32), np.eye(4), np.eye(4)[None])
     assert count == 0 and (lo == np.inf).all() and (hi == -np.inf).all()
+
+
+def _numpy_vsm_moments(depth, lo, hi, rng, width):
+    """The NumPy code the VSM kernels replaced: moments, then a separable box filter of odd
+    width with clamped edges (float64 sums)."""
+    dn = (np.minimum(depth, hi).astype(np.float64) - lo) / rng
+    out = np.stack([dn, dn * dn], axis=-1)
+    r = width // 2
+    for axis in (0, 1):
+        pad = [(0, 0)] * out.ndim
+        pad[axis] = (r + 1, r)
+        c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
+        out = (np.take(c, np.arange(width, c.shape[axis]), axis=axis)
+               - np.take(c, np.arange(0, c.shape[axis] - width), axis=axis)) / width
+    return out.astype(np.float32)
+
+
+@pytest.mark.parametrize("width", [1, 5, 9])
+def test_vsm_moments_equal_the_numpy_box_filter(width):
+    from texrender.shading import vsm
+
+    rng_ = np.random.default_rng(width)
+    res = 150  # three column strips, the last partial
+    depth = (2.0 + 3.0 * rng_.random((res, res))).astype(np.float32)
+    depth[rng_.random((res, res)) < 0.1] = EMPTY_DEPTH  # no caster: clamped to hi
+    lo_rows = np.empty(res)
+    hi_rows = np.empty(res)
+    vsm.depth_range(depth, EMPTY_DEPTH, lo_rows, hi_rows)
+    finite = depth[depth < EMPTY_DEPTH].astype(np.float64)
+    assert lo_rows.min() == finite.min() and hi_rows.max() == finite.max()
+    lo, hi = 1.5, 6.0
+    out = np.empty((res, res, 2), dtype=np.float32)
+    vsm.moments(depth, lo, hi, hi - lo, width, out, np.empty((res, res, 2)))
+    ref = _numpy_vsm_moments(depth, lo, hi, hi - lo, width)
+    np.testing.assert_allclose(out, ref, rtol=2e-6, atol=1e-7)
+    if width == 1:
+        dn = (np.minimum(depth, hi).astype(np.float64) - lo) / (hi - lo)
+        assert np.array_equal(out[..., 0], dn.astype(np.float32))  # no blur: exact

@@ -265,22 +265,6 @@ def _render_depth(geom, view: np.ndarray, proj: np.ndarray, res: int, ortho: boo
     return out
 
 
-def _box_blur(img: np.ndarray, width: int) -> np.ndarray:
-    """Separable box filter of odd ``width`` with clamped edges (float64 sums)."""
-    if width <= 1:
-        return img
-    r = width // 2
-    out = img.astype(np.float64)
-    for axis in (0, 1):
-        pad = [(0, 0)] * out.ndim
-        pad[axis] = (r + 1, r)
-        c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
-        hi = np.take(c, np.arange(width, c.shape[axis]), axis=axis)
-        lo = np.take(c, np.arange(0, c.shape[axis] - width), axis=axis)
-        out = (hi - lo) / width
-    return out.astype(np.float32)
-
-
 def _cross_layout(faces: list[np.ndarray]) -> np.ndarray:
     """Six cube faces in a horizontal cross (4 x 3 faces), as the AOV shows them."""
     r = faces[0].shape[0]
@@ -381,22 +365,31 @@ def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bo
         s = light.shadow
         with timer(f"shadow:{light.name}"):
             if s.technique == "vsm":
-                faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
-                                       np.empty((res, res), dtype=np.float32),
+                from texrender.shading import vsm  # numba: only for variance shadow maps
+
+                # Depth faces and the moments' float64 scratch, kept for the next frame.
+                depth = _reused("vsm_depth", len(views) * res * res).reshape(-1, res, res)
+                scratch = _POOL.__dict__.get("vsm_tmp")
+                if scratch is None or scratch.shape != (res, res, 2):
+                    scratch = np.empty((res, res, 2), dtype=np.float64)
+                    _POOL.__dict__["vsm_tmp"] = scratch
+                faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale, depth[f],
                                        setup.depth_seconds, light.name)
-                         for v in views]
-                row = table[i]
-                finite = np.concatenate([m[m < EMPTY_DEPTH].ravel() for m in faces] + [[near]])
-                lo, hi = float(finite.min()), float(max(finite.max(), far))
+                         for f, v in enumerate(views)]
+                row_lo = np.empty(len(views) * res)
+                row_hi = np.empty(len(views) * res)
+                vsm.depth_range(depth.reshape(-1, res), EMPTY_DEPTH, row_lo, row_hi)
+                lo = float(min(row_lo.min(), near))
+                hi = float(max(row_hi.max(), far))
                 rng = max(hi - lo, 1e-12)
+                row = table[i]
                 row[SH_VSM_MIN] = lo
                 row[SH_VSM_RANGE] = rng
+                n = 2 * res * res
                 for f, m in enumerate(faces):
-                    dn = (np.minimum(m, hi).astype(np.float64) - lo) / rng
-                    moments = np.stack([dn, dn * dn], axis=-1)
-                    n = 2 * res * res
-                    maps[start + f * n:start + (f + 1) * n] = _box_blur(moments,
-                                                                        s.kernel).reshape(-1)
+                    vsm.moments(m, lo, hi, rng, s.kernel,
+                                maps[start + f * n:start + (f + 1) * n].reshape(res, res, 2),
+                                scratch)
             else:
                 faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale,
                                        maps[start + f * res * res:start + (f + 1) * res * res]
