@@ -179,6 +179,24 @@ def test_render_bit_identical_across_threads_and_runs():
     assert np.isfinite(a.image).all()
 
 
+def test_showcase_with_vsm_bit_identical_across_threads():
+    """Every technique at once, 4 samples, with the bulb's cube map as VSM: the per-thread
+    scratch of the deferred mirror lookups, the depth-only passes and the VSM moments give
+    the same bits on 1 and 2 threads."""
+    scene = texrender.load_scene(SCENES / "showcase.toml", {
+        "render.width": 192, "render.height": 108, "lights[1].shadow.technique": "vsm",
+        "render.aovs": ["shadow", "reflection"]})
+    a = texrender.render(scene, threads=1)
+    b = texrender.render(scene, threads=2)
+    assert a.stats["shadows"]["bulb"].startswith("vsm, cube")
+    assert a.image.tobytes() == b.image.tobytes()
+    for name in ("reflection",):
+        assert a.aovs[name].tobytes() == b.aovs[name].tobytes()
+    for light in a.aovs["shadow"]:
+        assert a.aovs["shadow"][light].tobytes() == b.aovs["shadow"][light].tobytes()
+    assert np.isfinite(a.image).all()
+
+
 def test_camera_rays_pass_through_projected_points():
     scene = texrender.load_scene(SCENES / "example.toml")
     view = camera_view(scene.camera, 64, 36)
