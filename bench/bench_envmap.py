@@ -89,6 +89,13 @@ def _lookup_kernel(env_data, env_info, dirs, cones, out):
 
 
 @parallel_kernel
+def _batch_kernel(env_data, env_info, rec, work, out):
+    """Row by row through env_lookup_batch, as the shading kernel defers mirror lookups."""
+    for y in prange(rec.shape[0]):
+        em.env_lookup_batch(env_data, env_info, rec[y], rec.shape[1], work[y], out[y])
+
+
+@parallel_kernel
 def _rough_kernel(env_data, env_info, dirs, cones, roughness, out):
     for y in prange(dirs.shape[0]):
         for x in range(dirs.shape[1]):
@@ -133,8 +140,12 @@ def run(map_path: Path, matcap: Path, repeat: int) -> dict:
     sphere = em.build_envmap(matcap, "sphere")
 
     threads_all = numba.config.NUMBA_NUM_THREADS
+    rec = np.ascontiguousarray(np.concatenate([dirs, cones[..., None]], axis=-1),
+                               dtype=np.float32)
+    work = np.empty((dirs.shape[0], em.BATCH_WORK, dirs.shape[1]), dtype=np.float32)
     cases = {
         "latlong": lambda: _lookup_kernel(env.data, env.info, dirs, cones, out),
+        "latlong_batched": lambda: _batch_kernel(env.data, env.info, rec, work, out),
         "latlong_rough0.3": lambda: _rough_kernel(env.data, env.info, dirs, cones,
                                                   np.float32(0.3), out),
         "sphere": lambda: _lookup_kernel(sphere.data, sphere.info, dirs, cones, out),
