@@ -141,8 +141,9 @@ to inlined device functions (see device_kernel): it must not allocate; scratch c
 exact_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 """Serial kernel without fastmath: IEEE operations in source order (no FMA contraction, no
 reassociation), so its results equal the same expressions evaluated by NumPy bit for bit. For
-data conversions that must match a NumPy reference exactly. A fastmath kernel may call it: the
-flags are per instruction, so its own code stays exact."""
+data conversions that must match a NumPy reference exactly. Called from a fastmath kernel it
+is inlined by LLVM and its multiply-adds may be fused after all (measured: raster_kernel and
+_linear_tile); such code must give the same result fused or not (exact products)."""
 
 prange = numba.prange
 
