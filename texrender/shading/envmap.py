@@ -523,11 +523,11 @@ def env_lookup_batch(env_data, env_info, rec, n, work, out):
 
     The shading kernel collects a row's mirror reflections and looks them up here, after the
     row: the direction-to-(u, v) maths (rotation, two arctangent polynomials, a square root,
-    two divisions: most of a lookup) then runs in one straight-line loop over the records,
-    which vectorises, instead of one long dependency chain per pixel; the texel fetches
-    follow in a second loop. ``work`` is (BATCH_WORK, >= n) float32 scratch. Vector square
-    roots and divisions may round differently from scalar ones (fastmath), so the results
-    match env_lookup's to about 1e-6 relative (tests/test_envmap.py).
+    two divisions: most of a lookup) then runs in one straight-line loop of independent
+    iterations, which the CPU overlaps, instead of one long dependency chain per pixel between
+    the rest of the shading; the texel fetches follow in a second loop. ``work`` is
+    (BATCH_WORK, >= n) float32 scratch. The same helpers as env_lookup, so the results are
+    bit-identical to it (tests/test_envmap.py).
     """
     wu = work[BW_U, 0:n]
     wv = work[BW_V, 0:n]
