@@ -75,8 +75,8 @@ class ShadowSetup:
 _POOL = threading.local()
 
 
-def _reused(name: str, size: int) -> np.ndarray:
-    """A float32 buffer of ``size`` kept per thread between frames (uninitialised).
+def _reused(name: str, size: int, dtype=np.float32) -> np.ndarray:
+    """A flat buffer of ``size`` ``dtype`` kept per thread between frames (uninitialised).
 
     Fresh pages cost far more than the depth pass itself on a VM (first-touch page faults:
     measured 0.2-6 GB/s here), so a thread rendering frame after frame (batch, sweep, bench)
@@ -84,8 +84,8 @@ def _reused(name: str, size: int) -> np.ndarray:
     only the last frame's buffers are held.
     """
     buf = _POOL.__dict__.get(name)
-    if buf is None or buf.size != size:
-        buf = np.empty(size, dtype=np.float32)
+    if buf is None or buf.size != size or buf.dtype != dtype:
+        buf = np.empty(size, dtype=dtype)
         _POOL.__dict__[name] = buf
     return buf
 
@@ -369,10 +369,7 @@ def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bo
 
                 # Depth faces and the moments' float64 scratch, kept for the next frame.
                 depth = _reused("vsm_depth", len(views) * res * res).reshape(-1, res, res)
-                scratch = _POOL.__dict__.get("vsm_tmp")
-                if scratch is None or scratch.shape != (res, res, 2):
-                    scratch = np.empty((res, res, 2), dtype=np.float64)
-                    _POOL.__dict__["vsm_tmp"] = scratch
+                scratch = _reused("vsm_tmp", res * res * 2, np.float64).reshape(res, res, 2)
                 faces = [_render_depth(geom, v, proj, res, ortho, near, far, scale, depth[f],
                                        setup.depth_seconds, light.name)
                          for f, v in enumerate(views)]
