@@ -33,6 +33,7 @@ This module is plain Python: numba loads only when the first render runs.
 from __future__ import annotations
 
 import copy
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -515,13 +516,11 @@ def _point_key(scene_hash: str, overrides, reference, aovs, shadow_lights,
 
 def _cpu_model() -> str:
     """The CPU's model name from /proc/cpuinfo (Linux); elsewhere what platform reports."""
-    try:
+    with contextlib.suppress(OSError):  # no /proc (macOS, Windows): platform's answer
         with open("/proc/cpuinfo", encoding="utf-8") as f:
             for line in f:
                 if line.startswith("model name"):
                     return line.split(":", 1)[1].strip()
-    except OSError:
-        pass  # no /proc (macOS, Windows): fall through to platform's answer
     return platform.processor() or platform.machine()
 
 
