@@ -32,17 +32,10 @@ def worker(root: Path, repeats: int) -> None:
     import texrender
     from texrender.scene import parse_scene
 
+    from bench_scenes import mirror_sphere  # this bench's copy if the checkout has none
+
     def mirror(reflect: bool):
-        material = {"albedo": [0.0, 0.0, 0.0]}
-        if reflect:
-            material["reflect"] = {"strength": 1.0}
-        return parse_scene({
-            "render": {"width": 1280, "height": 720, "samples": 1},
-            "camera": {"eye": [0.0, 0.0, 3.2], "look_at": [0.0, 0.0, 0.0], "fov": 40.0},
-            "environment": {"file": str(root / "scenes/assets/env/courtyard.exr")},
-            "materials": {"m": material},
-            "objects": [{"mesh": "sphere", "radius": 1.0, "segments": [96, 48],
-                         "material": "m"}]})
+        return parse_scene(mirror_sphere(root, reflect))
 
     scenes = {"none": B.example(1),
               "hard": B.example(1, shadow={"technique": "hard", "resolution": 2048}),

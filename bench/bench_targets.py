@@ -193,19 +193,12 @@ def shadows(repeats):
 def envmap(repeats):
     section("issue 6, environment (a mirror sphere in the courtyard lat-long map, 1280x720, "
             "1 sample, no lights)")
+    from bench_scenes import mirror_sphere
+
     from texrender.scene import parse_scene
 
     def mirror(reflect):
-        material = {"albedo": [0.0, 0.0, 0.0]}
-        if reflect:
-            material["reflect"] = {"strength": 1.0}
-        return parse_scene({
-            "render": {"width": 1280, "height": 720, "samples": 1},
-            "camera": {"eye": [0.0, 0.0, 3.2], "look_at": [0.0, 0.0, 0.0], "fov": 40.0},
-            "environment": {"file": str(ROOT / "scenes/assets/env/courtyard.exr")},
-            "materials": {"m": material},
-            "objects": [{"mesh": "sphere", "radius": 1.0, "segments": [96, 48],
-                         "material": "m"}]})
+        return parse_scene(mirror_sphere(ROOT, reflect))
 
     with_env, without = mirror(True), mirror(False)
     st = interleaved({"env": with_env, "plain": without}, repeats)
