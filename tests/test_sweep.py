@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -91,7 +92,7 @@ def test_split_values_only_at_top_level_commas():
     ('"abc', 'unterminated " string'),
 ])
 def test_split_values_rejects_bad_lists(text, message):
-    with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(SceneError, match=re.escape(message)):
         sweep.split_values(text)
 
 
@@ -129,7 +130,7 @@ def test_parse_vary_nested_and_quoted_paths_are_canonical():
     ("a.b=1,2,1", "value 1 is given twice"),
 ])
 def test_parse_vary_errors(text, message):
-    with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(SceneError, match=re.escape(message)):
         sweep.parse_vary(text)
 
 
