@@ -92,7 +92,7 @@ def _lookup_kernel(env_data, env_info, dirs, cones, out):
 def _batch_kernel(env_data, env_info, rec, work, out):
     """Row by row through env_lookup_batch, as the shading kernel defers mirror lookups."""
     for y in prange(rec.shape[0]):
-        em.env_lookup_batch(env_data, env_info, rec[y], rec.shape[1], work[y], out[y])
+        em.env_lookup_batch(env_data, env_info, rec[y], rec.shape[2], work[y], out[y])
 
 
 @parallel_kernel
@@ -140,8 +140,9 @@ def run(map_path: Path, matcap: Path, repeat: int) -> dict:
     sphere = em.build_envmap(matcap, "sphere")
 
     threads_all = numba.config.NUMBA_NUM_THREADS
-    rec = np.ascontiguousarray(np.concatenate([dirs, cones[..., None]], axis=-1),
-                               dtype=np.float32)
+    rec = np.zeros((dirs.shape[0], em.BATCH_REC, dirs.shape[1]), dtype=np.float32)
+    rec[:, em.BR_X:em.BR_Z + 1] = dirs.transpose(0, 2, 1)
+    rec[:, em.BR_CONE] = cones
     work = np.empty((dirs.shape[0], em.BATCH_WORK, dirs.shape[1]), dtype=np.float32)
     cases = {
         "latlong": lambda: _lookup_kernel(env.data, env.info, dirs, cones, out),

@@ -781,7 +781,9 @@ def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
     dirs[6] = [np.nan, 0.0, 1.0]
     cones = (10.0 ** rng.uniform(-4.0, 0.5, n)).astype(F32)
     ref = lookup(courtyard, dirs, cones)
-    rec = np.concatenate([dirs, cones[:, None]], axis=1).astype(F32)
+    rec = np.zeros((em.BATCH_REC, n), F32)
+    rec[em.BR_X:em.BR_Z + 1] = dirs.T
+    rec[em.BR_CONE] = cones
     chunk = 777  # several chunks, the last one partial
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)

@@ -20,7 +20,7 @@ from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
-from texrender.shading.envmap import BATCH_WORK
+from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.shading.kernel import shade_kernel
 from texrender.textures import load_scene_textures
 
@@ -48,7 +48,7 @@ def _shade_scratch(height: int, row_fragments: int, n_lights: int) -> tuple:
     n = max(row_fragments, 1)
     return (np.zeros((height, max(n_lights, 1) + 15), dtype=np.float32),
             np.empty((height, STACK_SIZE), dtype=np.int32),
-            np.empty((threads, n, 5), dtype=np.float32),
+            np.empty((threads, BATCH_REC, n), dtype=np.float32),
             np.empty((threads, n), dtype=np.int32),
             np.empty((threads, BATCH_WORK, n), dtype=np.float32),
             np.empty((threads, n, 3), dtype=np.float32))

@@ -511,37 +511,45 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
 
 # ---------------------------------------------------------------- deferred lookups
 
-# Fields of the batch's float32 work rows (one column per lookup).
+# Fields of the batch's float32 records and work rows (one column per lookup: structure of
+# arrays, so the first loop of env_lookup_batch reads each field with unit stride and LLVM
+# vectorises it; with (n, 5) records it stayed scalar, 11.6 vs 1.7 ns per lookup).
+BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)  # direction, cone width, the caller's weight
+BATCH_REC = 5
 BW_U, BW_V, BW_F, BW_OK = range(4)
 BATCH_WORK = 4
 
 
 @device_kernel
 def env_lookup_batch(env_data, env_info, rec, n, work, out):
-    """``out[k] = env_lookup(rec[k, 0:3], rec[k, 3])`` for the first ``n`` records of a
-    lat-long environment (``info`` kind KIND_LATLONG: lat-long and cube maps).
+    """``out[k] = env_lookup(rec[BR_X:BR_Z + 1, k], rec[BR_CONE, k])`` for the first ``n``
+    records of a lat-long environment (``info`` kind KIND_LATLONG: lat-long and cube maps).
 
     The shading kernel collects a row's mirror reflections and looks them up here, after the
     row: the direction-to-(u, v) maths (rotation, two arctangent polynomials, a square root,
-    two divisions: most of a lookup) then runs in one straight-line loop of independent
-    iterations, which the CPU overlaps, instead of one long dependency chain per pixel between
-    the rest of the shading; the texel fetches follow in a second loop. ``work`` is
-    (BATCH_WORK, >= n) float32 scratch. The same helpers as env_lookup, so the results are
-    bit-identical to it (tests/test_envmap.py).
+    two divisions: most of a lookup) then runs in one loop of independent iterations over
+    unit-stride columns, which LLVM vectorises (8 lookups per AVX2 instruction), instead of
+    one long dependency chain per pixel between the rest of the shading; the texel fetches
+    follow in a second, scalar loop. ``rec`` is (BATCH_REC, >= n) and ``work`` (BATCH_WORK,
+    >= n) float32. The same helpers as env_lookup, so the results are bit-identical to it
+    (tests/test_envmap.py).
     """
     wu = work[BW_U, 0:n]
     wv = work[BW_V, 0:n]
     wf = work[BW_F, 0:n]
     wok = work[BW_OK, 0:n]
-    recs = rec[0:n]
+    rx = rec[BR_X, 0:n]
+    ry = rec[BR_Y, 0:n]
+    rz = rec[BR_Z, 0:n]
+    rc = rec[BR_CONE, 0:n]
     h0 = env_info[1, EL_HEIGHT]
     scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
     for k in range(n):
-        ok, x, y, z, n2 = _map_direction(env_data, recs[k, 0], recs[k, 1], recs[k, 2], True)
+        ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
         a, b = _latlong_coords(x, y, z)
         wu[k] = a
         wv[k] = b
-        wf[k] = recs[k, 3] * scale
+        wf[k] = rc[k] * scale
         wok[k] = _ONE if ok else _ZERO
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
@@ -558,13 +566,13 @@ def env_lookup_batch(env_data, env_info, rec, n, work, out):
 
 @parallel_kernel
 def env_lookup_batch_many(env_data, env_info, rec, work, out, chunk):
-    """env_lookup_batch over ``rec`` in chunks of ``chunk`` records (work: (chunks,
-    BATCH_WORK, chunk)), for tests and benchmarks."""
-    n = rec.shape[0]
+    """env_lookup_batch over ``rec`` (BATCH_REC, n) in chunks of ``chunk`` records (work:
+    (chunks, BATCH_WORK, chunk)), for tests and benchmarks."""
+    n = rec.shape[1]
     for c in prange(work.shape[0]):
         lo = c * chunk
         hi = min(lo + chunk, n)
-        env_lookup_batch(env_data, env_info, rec[lo:hi], hi - lo, work[c], out[lo:hi])
+        env_lookup_batch(env_data, env_info, rec[:, lo:hi], hi - lo, work[c], out[lo:hi])
 
 
 @parallel_kernel

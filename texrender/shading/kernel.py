@@ -23,7 +23,8 @@ from texrender.jit import (device_kernel, inline_kernel, kernel, parallel_device
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (EI_KIND, KIND_LATLONG, box_project, env_lookup,
+from texrender.shading.envmap import (BR_CONE, BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
+                                      KIND_LATLONG, box_project, env_lookup,
                                       env_lookup_batch, env_lookup_roughness, reflect,
                                       reflect_derivative, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility
@@ -644,28 +645,37 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lb += k_amb * ab * ib
         if strength > 0.0:
             # The reflection cone of the pixel: Igehy's differential of r from the change of
-            # the (interpolated) normal and of the view vector one pixel over.
-            side = 1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0
-            dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, db1dx, db2dx, side)
-            dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, db1dy, db2dy, side)
-            inv_len = 1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300)
-            ux = dx * inv_len
-            uy = dy * inv_len
-            uz = dz * inv_len
-            c4 = ux * rays[4, 0] + uy * rays[4, 1] + uz * rays[4, 2]
-            c5 = ux * rays[5, 0] + uy * rays[5, 1] + uz * rays[5, 2]
-            dvx_x = -(rays[4, 0] - c4 * ux) * inv_len
-            dvy_x = -(rays[4, 1] - c4 * uy) * inv_len
-            dvz_x = -(rays[4, 2] - c4 * uz) * inv_len
-            dvx_y = -(rays[5, 0] - c5 * ux) * inv_len
-            dvy_y = -(rays[5, 1] - c5 * uy) * inv_len
-            dvz_y = -(rays[5, 2] - c5 * uz) * inv_len
-            ax_, ay_, az_ = reflect_derivative(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x,
-                                               dvx_x, dvy_x, dvz_x)
-            bx_, by_, bz_ = reflect_derivative(nx, ny, nz, vx, vy, vz, dnx_y, dny_y, dnz_y,
-                                               dvx_y, dvy_y, dvz_y)
-            cone = max(math.sqrt(ax_ * ax_ + ay_ * ay_ + az_ * az_),
-                       math.sqrt(bx_ * bx_ + by_ * by_ + bz_ * bz_))
+            # the (interpolated) normal and of the view vector one pixel over. float32: the
+            # cone only picks MIP levels, where a relative error of 1e-6 moves a trilinear
+            # weight by 1e-6; float64 (3 square roots, a division) cost ~5 ns per pixel.
+            side = np.float32(1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0)
+            dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, np.float32(db1dx),
+                                                 np.float32(db2dx), side)
+            dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
+                                                 np.float32(db2dy), side)
+            # dv = -(d' - (v.d') v) / |d| for the ray direction's change d' (v = -d / |d|).
+            vxf = np.float32(vx)
+            vyf = np.float32(vy)
+            vzf = np.float32(vz)
+            inv_len = np.float32(1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300))
+            r4x = np.float32(rays[4, 0])
+            r4y = np.float32(rays[4, 1])
+            r4z = np.float32(rays[4, 2])
+            r5x = np.float32(rays[5, 0])
+            r5y = np.float32(rays[5, 1])
+            r5z = np.float32(rays[5, 2])
+            c4 = vxf * r4x + vyf * r4y + vzf * r4z
+            c5 = vxf * r5x + vyf * r5y + vzf * r5z
+            ax_, ay_, az_ = reflect_derivative(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
+                                               dnz_x, (c4 * vxf - r4x) * inv_len,
+                                               (c4 * vyf - r4y) * inv_len,
+                                               (c4 * vzf - r4z) * inv_len)
+            bx_, by_, bz_ = reflect_derivative(nxf, nyf, nzf, vxf, vyf, vzf, dnx_y, dny_y,
+                                               dnz_y, (c5 * vxf - r5x) * inv_len,
+                                               (c5 * vyf - r5y) * inv_len,
+                                               (c5 * vzf - r5z) * inv_len)
+            cone = math.sqrt(max(ax_ * ax_ + ay_ * ay_ + az_ * az_,
+                                 bx_ * bx_ + by_ * by_ + bz_ * bz_))
             qrx = rx_
             qry = ry_
             qrz = rz_
@@ -726,7 +736,8 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
     accumulators and BVH stack (a row owns its slice: race-free, deterministic); then, per
     thread (leading axis; a row is shaded by one thread), for the row's deferred mirror
-    lookups: float32 (T, N, 5) records (direction, cone, weight), int32 (T, N) their pixel
+    lookups: float32 (T, BATCH_REC, N) records (direction, cone, weight: envmap.BR_*, one
+    column per lookup), int32 (T, N) their pixel
     columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results,
     N >= W * S. Compiled without reference counting (jit.parallel_device_kernel): numba would
     otherwise incref and decref, atomically, each of the ~25 arrays every shaded fragment
@@ -822,11 +833,11 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 if f[3] < np.float32(0.0):
                     continue  # edge-on or degenerate: the samples see past it
                 if f[15] > np.float32(0.0):
-                    rec[n_rec, 0] = f[16]
-                    rec[n_rec, 1] = f[17]
-                    rec[n_rec, 2] = f[18]
-                    rec[n_rec, 3] = f[19]
-                    rec[n_rec, 4] = w * f[15]
+                    rec[BR_X, n_rec] = f[16]
+                    rec[BR_Y, n_rec] = f[17]
+                    rec[BR_Z, n_rec] = f[18]
+                    rec[BR_CONE, n_rec] = f[19]
+                    rec[BR_WEIGHT, n_rec] = w * f[15]
                     rec_x[n_rec] = x
                     n_rec += 1
                 r += w * f[0]
@@ -908,7 +919,7 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
             env_lookup_batch(env_data, env_info, rec, n_rec, scratch[4][thread], rgb)
             for k in range(n_rec):
                 xk = rec_x[k]
-                wk = rec[k, 4]
+                wk = rec[BR_WEIGHT, k]
                 beauty[y, xk, 0] += wk * rgb[k, 0]
                 beauty[y, xk, 1] += wk * rgb[k, 1]
                 beauty[y, xk, 2] += wk * rgb[k, 2]
