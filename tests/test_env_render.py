@@ -18,9 +18,9 @@ def constant_latlong(path, colour=C):
     return str(path)
 
 
-def scene(env, material, camera=None, objects=None, aovs=()):
+def scene(env, material, camera=None, objects=None, aovs=(), samples=1):
     return parse_scene({
-        "render": {"width": 64, "height": 64, "aovs": list(aovs)},
+        "render": {"width": 64, "height": 64, "aovs": list(aovs), "samples": samples},
         "camera": camera or {"eye": [0.0, 0.0, 4.0], "look_at": [0.0, 0.0, 0.0], "fov": 40.0},
         "environment": env,
         "materials": {"m": material},
@@ -39,6 +39,35 @@ def test_mirror_sphere_in_a_constant_environment_is_that_constant(tmp_path):
     # The background shows the environment too.
     np.testing.assert_allclose(result.image[result.alpha == 0], np.broadcast_to(
         C, ((result.alpha == 0).sum(), 3)), rtol=1e-5)
+
+
+def test_background_is_the_filtered_environment_through_each_pixel_centre():
+    """The visible background (looked up in the rows' deferred batch) is env_lookup of the
+    camera ray through each pixel centre, with the cone of one pixel's angle |d'| / |d|;
+    pixels a mirror sphere covers in part blend both by coverage."""
+    from texrender.camera import camera_view
+    from texrender.shading import envmap as em
+
+    env = {"file": "scenes/assets/env/courtyard.exr"}
+    sc = scene(env, {"albedo": [0.0, 0.0, 0.0], "reflect": {"strength": 1.0}}, samples=4)
+    result = texrender.render(sc)
+    rays = camera_view(sc.camera, 64, 64).rays
+    py, px = np.mgrid[0:64, 0:64] + 0.5
+    d = rays[3] + px[..., None] * rays[4] + py[..., None] * rays[5]
+    cone = np.linalg.norm(rays[4]) / np.linalg.norm(d, axis=-1)
+    built = em.build_envmap(env["file"])
+    expect = np.zeros((64 * 64, 3), np.float32)
+    em.env_lookup_many(built.data, built.info, d.reshape(-1, 3).astype(np.float32),
+                       cone.reshape(-1).astype(np.float32), expect)
+    expect = expect.reshape(64, 64, 3)
+    empty = result.alpha == 0.0
+    assert empty.sum() > 2000
+    np.testing.assert_array_equal(result.image[empty], expect[empty])
+    edge = (result.alpha > 0.0) & (result.alpha < 1.0)
+    assert edge.sum() > 20
+    # At least the uncovered part of an edge pixel is the background: no pixel is darker.
+    rest = (1.0 - result.alpha[edge])[:, None]
+    assert (result.image[edge] >= rest * expect[edge] * (1.0 - 1e-5)).all()
 
 
 def test_rough_and_fresnel_reflections_of_a_constant_stay_constant(tmp_path):

@@ -41,11 +41,12 @@ class _Timer:
             self.passes[name] = self.passes.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _shade_scratch(height: int, row_fragments: int, n_lights: int) -> tuple:
+def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> tuple:
     """shade_kernel's scratch (see its docstring): per row, accumulators and a BVH stack; per
-    thread, the row's deferred mirror lookups (at most one per pixel sample)."""
+    thread, the row's deferred environment lookups (at most one mirror per pixel sample and
+    one background per pixel)."""
     threads = numba.config.NUMBA_NUM_THREADS  # indexed by numba.get_thread_id()
-    n = max(row_fragments, 1)
+    n = width * (samples + 1)
     return (np.zeros((height, max(n_lights, 1) + 15), dtype=np.float32),
             np.empty((height, STACK_SIZE), dtype=np.int32),
             np.empty((threads, BATCH_REC, n), dtype=np.float32),
@@ -189,7 +190,7 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
                       aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
                       aov["normal_geometric"], aov["tangent"], aov["height"],
                       aov["normal_perturbed"], aov["reflection"]),
-                     _shade_scratch(height, width * samples, len(scene.lights)))
+                     _shade_scratch(height, width, samples, len(scene.lights)))
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:

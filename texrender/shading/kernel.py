@@ -739,7 +739,7 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     lookups: float32 (T, BATCH_REC, N) records (direction, cone, weight: envmap.BR_*, one
     column per lookup), int32 (T, N) their pixel
     columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results,
-    N >= W * S. Compiled without reference counting (jit.parallel_device_kernel): numba would
+    N >= W * (S + 1) (a mirror lookup per sample and a background lookup per pixel). Compiled without reference counting (jit.parallel_device_kernel): numba would
     otherwise incref and decref, atomically, each of the ~25 arrays every shaded fragment
     passes to _fragment.
     """
@@ -749,6 +749,8 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                       | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
     env_data, env_info, env_sh, env_p = env
     env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
+    # The background's lookups join the row's batch when the batch can read the map.
+    bg_batch = env_bg and env_info[0, EI_KIND] == KIND_LATLONG
     want_shadow = (flags & (T.AOV_SHADOW | T.AOV_SHADOW_TEST)) != 0
     want_test = (flags & T.AOV_SHADOW_TEST) != 0
     n_lights = lights.shape[0]
@@ -862,12 +864,25 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
                 dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
                 cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
-                er_, eg_, eb_ = env_lookup(env_data, env_info, np.float32(ddx_),
-                                           np.float32(ddy_), np.float32(ddz_),
-                                           np.float32(cone))
-                beauty[y, x, 0] = r + rest * er_
-                beauty[y, x, 1] = g + rest * eg_
-                beauty[y, x, 2] = b + rest * eb_
+                if bg_batch:
+                    # Deferred like the mirror lookups: the batch adds rest times it.
+                    rec[BR_X, n_rec] = ddx_
+                    rec[BR_Y, n_rec] = ddy_
+                    rec[BR_Z, n_rec] = ddz_
+                    rec[BR_CONE, n_rec] = cone
+                    rec[BR_WEIGHT, n_rec] = rest
+                    rec_x[n_rec] = x
+                    n_rec += 1
+                    beauty[y, x, 0] = r
+                    beauty[y, x, 1] = g
+                    beauty[y, x, 2] = b
+                else:
+                    er_, eg_, eb_ = env_lookup(env_data, env_info, np.float32(ddx_),
+                                               np.float32(ddy_), np.float32(ddz_),
+                                               np.float32(cone))
+                    beauty[y, x, 0] = r + rest * er_
+                    beauty[y, x, 1] = g + rest * eg_
+                    beauty[y, x, 2] = b + rest * eb_
             else:
                 beauty[y, x, 0] = r + rest * bg_r
                 beauty[y, x, 1] = g + rest * bg_g
@@ -914,7 +929,7 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                     aov_npert[y, x, 1] = any_
                     aov_npert[y, x, 2] = anz
         if n_rec > 0:
-            # The row's mirror reflections, looked up together.
+            # The row's mirror reflections and background, looked up together.
             rgb = scratch[5][thread]
             env_lookup_batch(env_data, env_info, rec, n_rec, scratch[4][thread], rgb)
             for k in range(n_rec):
