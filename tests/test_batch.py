@@ -366,10 +366,18 @@ def big_scene(path: Path) -> Path:
     return path
 
 
+def _default_sigint():
+    # A shell starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT
+    # ignored: run from such a job (a CI runner, `.ci/run &`) the child would never see it.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _signal_mid_render(args, sig, marker, cwd):
-    """Start ``texrender args``, send ``sig`` once ``marker`` appears on stderr."""
+    """Start ``texrender args`` (SIGINT at its default, as from a terminal), send ``sig``
+    once ``marker`` appears on stderr."""
     proc = subprocess.Popen([str(EXE), *map(str, args), "--progress"], cwd=cwd,
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            preexec_fn=_default_sigint)
     seen = []
     try:
         for line in proc.stderr:
