@@ -647,7 +647,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             # The reflection cone of the pixel: Igehy's differential of r from the change of
             # the (interpolated) normal and of the view vector one pixel over. float32: the
             # cone only picks MIP levels, where a relative error of 1e-6 moves a trilinear
-            # weight by 1e-6; float64 (3 square roots, a division) cost ~5 ns per pixel.
+            # weight by 1e-6.
             side = np.float32(1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0)
             dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, np.float32(db1dx),
                                                  np.float32(db2dx), side)
@@ -735,13 +735,13 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
 
     ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
     accumulators and BVH stack (a row owns its slice: race-free, deterministic); then, per
-    thread (leading axis; a row is shaded by one thread), for the row's deferred mirror
-    lookups: float32 (T, BATCH_REC, N) records (direction, cone, weight: envmap.BR_*, one
-    column per lookup), int32 (T, N) their pixel
-    columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results,
-    N >= W * (S + 1) (a mirror lookup per sample and a background lookup per pixel). Compiled without reference counting (jit.parallel_device_kernel): numba would
-    otherwise incref and decref, atomically, each of the ~25 arrays every shaded fragment
-    passes to _fragment.
+    thread (leading axis; a row is shaded by one thread), for the row's deferred environment
+    lookups (a mirror per sample, the background per pixel): float32 (T, BATCH_REC, N)
+    records (direction, cone, weight: envmap.BR_*, one column per lookup), int32 (T, N) their
+    pixel columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and
+    results, N >= W * (S + 1). Compiled without reference counting
+    (jit.parallel_device_kernel): numba would otherwise incref and decref, atomically, each
+    of the ~25 arrays every shaded fragment passes to _fragment.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
