@@ -185,6 +185,8 @@ def shadows(repeats):
          med(st["pcf"], f"shadow:{name}"), "ms")
     info("receivers pass (bounds of what the camera sees, for the fit)",
          med(st["pcf"], "receivers"), "ms")
+    info("PCF block bounds (shadow_tiles), stats shadow_tile_bounds, within the shadow pass",
+         est(s["shadow_tile_bounds"][name] for s in st["pcf"]) * 1e3, "ms")
     px = covered(pcf)
     extra = (med(st["pcf"], "shade") - med(st["none"], "shade")) * 1e6 / px
     row(f"5x5 PCF, added shading time per covered pixel ({px} px)", extra, "ns", 15)

@@ -206,6 +206,8 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
         "shadows": setup.passes,
         # light -> seconds of the depth raster(s) alone, within passes["shadow:<light>"]
         "shadow_depth_pass": {k: round(v, 6) for k, v in setup.depth_seconds.items()},
+        # light -> seconds of its PCF block bounds (shadow_tiles), also within that pass
+        "shadow_tile_bounds": {k: round(v, 6) for k, v in setup.tile_seconds.items()},
         "tessellated": tessellated,
         "shadow_cameras": setup.cameras,
         "memory": {

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from texrender.jit import device_kernel, inline_kernel, kernel
+from texrender.shading import shadow_tiles as T
 from texrender.shading import shadows as S
 
 _GRAZING = 1e-3    # smallest |cos| between receiver normal and tap ray used for predictions:
@@ -197,8 +198,15 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
     base = int(table[i, S.SH_OFFSET]) + face * res * res
     ca, cb, cc, cd = _receiver(table, i, face, px, py, pz, gx, gy, gz, lpx, lpy, lpz, ortho)
     if ix0 >= 0 and iy0 >= 0 and ix1 < res and iy1 < res:
-        # The whole box inside the face (almost every pixel): no per-tap bounds or face
-        # checks, branch-free compares, row sums weighted once per row.
+        # The whole box inside the face (almost every pixel): first the map's block bounds,
+        # which decide most windows without a tap; then no per-tap bounds or face checks,
+        # branch-free compares, row sums weighted once per row.
+        tiles = int(table[i, S.SH_TILES])
+        if tiles != 0 and half <= table[i, S.SH_APRON]:
+            proven = _proven(maps, tiles, res, ix0, ix1, iy0, iy1, tx, ty, scale, ca, cb, cc,
+                             bias)
+            if proven >= 0.0:
+                return proven
         return _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, tx + half, ty + half,
                            ortho, scale, ca, cb, cc, cd, bias) / (width * width)
     lit = 0.0
@@ -222,6 +230,37 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
             if stored >= predicted - bias - _REL_EPS * abs(predicted):
                 lit += wx * wy
     return lit / (width * width)
+
+
+@inline_kernel
+def _proven(maps, tiles, res, ix0, ix1, iy0, iy1, tx, ty, scale, ca, cb, cc, bias):
+    """1.0 if every tap of the window [ix0, ix1] x [iy0, iy1] is lit, 0.0 if every one is
+    shadowed, by the block bounds of shadow_tiles (orthographic maps); -1.0 when they cannot
+    tell. Stored depth is within [P + rmin, P + rmax] of the block's plane P over the window,
+    and the prediction ca + cb x + cc y is linear in the texel indices as P is, so
+    (stored - predicted) is bounded by its linear part at the window's centre plus the
+    slopes' reach to the corners."""
+    bx = int(tx) // T.TILE
+    by = int(ty) // T.TILE
+    k = tiles + (by * ((res + T.TILE - 1) // T.TILE) + bx) * T.TILE_FLOATS
+    a = np.float64(maps[k])
+    gx = np.float64(maps[k + 1])
+    gy = np.float64(maps[k + 2])
+    s2 = 2.0 * scale / res  # texel size: x = (ix + 0.5) s2 - scale, y = scale - (iy + 0.5) s2
+    xm = 0.5 * (ix0 + ix1)
+    ym = 0.5 * (iy0 + iy1)
+    pc = ca + cb * ((xm + 0.5) * s2 - scale) + cc * (scale - (ym + 0.5) * s2)
+    lc = a + gx * (xm - T.tile_centre(bx, res)) + gy * (ym - T.tile_centre(by, res)) - pc
+    spread = abs(gx - cb * s2) * (0.5 * (ix1 - ix0)) + abs(gy + cc * s2) * (0.5 * (iy1 - iy0))
+    # Covers the float64 rounding of this bound and of the taps' own compares: ~1e-16 per
+    # operation on values up to this size, so 1e-10 of it is six orders to spare.
+    margin = 1e-10 * (1.0 + abs(a) + abs(ca) + (abs(cb) + abs(cc)) * scale)
+    if lc - spread + np.float64(maps[k + 3]) >= margin - bias:
+        return 1.0  # stored >= predicted - bias at every tap: each compare passes
+    reach = abs(pc) + (abs(cb) * (ix1 - ix0) + abs(cc) * (iy1 - iy0)) * (0.5 * s2)
+    if lc + spread + np.float64(maps[k + 4]) < -bias - _REL_EPS * reach - margin:
+        return 0.0  # below even the rounding allowance at every tap: each compare fails
+    return -1.0
 
 
 @inline_kernel

@@ -46,6 +46,9 @@ SH_LIGHT_SIZE = 12   # point/spot: emitter radius (world); directional: tan(angu
 SH_VSM_MIN = 13      # vsm: moments are of (d - min) / range
 SH_VSM_RANGE = 14
 SH_ACTIVE = 15       # 0 when the pass was skipped (nothing it could shade is visible)
+SH_TILES = 16        # pcf, orthographic: first float of the map's block bounds (shadow_tiles),
+                     # 0 for none
+SH_APRON = 17        # texels the bounded blocks reach past their edges (>= half the pcf width)
 SH_VIEW = 32         # 12 per face: rows 0..2 of camera_from_world (3 x 4)
 SH_SIZE = SH_VIEW + 12 * 6
 
@@ -69,6 +72,8 @@ class ShadowSetup:
     # light -> seconds of its depth pass proper (the rasters, all faces), a part of its
     # "shadow:<light>" pass, which also fits the camera and (vsm) builds the moments
     depth_seconds: dict[str, float] = field(default_factory=dict)
+    # light -> seconds of its PCF block bounds (shadow_tiles), also part of "shadow:<light>"
+    tile_seconds: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
 
 
@@ -96,7 +101,18 @@ def map_bytes(light) -> int:
         return 0
     faces = 6 if light.type == "point" else 1
     channels = 2 if s.technique == "vsm" else 1
-    return s.resolution * s.resolution * faces * channels * 4
+    return (s.resolution * s.resolution * faces * channels + _tile_floats(light)) * 4
+
+
+def _tile_floats(light) -> int:
+    """Floats of the block bounds that let PCF prove whole windows lit or shadowed
+    (shadow_tiles): orthographic (directional) PCF maps only, whose depth is planar where a
+    receiver's is."""
+    if light.type != "directional" or light.shadow.technique != "pcf":
+        return 0
+    from texrender.shading.shadow_tiles import TILE_FLOATS, tile_count  # numba: pcf only
+
+    return tile_count(light.shadow.resolution) ** 2 * TILE_FLOATS
 
 
 def _bytes(n: int) -> str:
@@ -346,6 +362,11 @@ def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bo
             for f, v in enumerate(views):
                 row[SH_VIEW + 12 * f:SH_VIEW + 12 * (f + 1)] = v[:3, :].ravel()
             size = len(views) * res * res * (2 if s.technique == "vsm" else 1)
+            tiles = _tile_floats(light)
+            if tiles:
+                row[SH_TILES] = offset + size
+                row[SH_APRON] = math.ceil(0.5 * s.kernel)
+                size += tiles
             jobs.append((i, light, views, proj, ortho, near, far, scale, res, offset, size))
             offset += size
         kind = {"directional": "orthographic", "spot": "perspective",
@@ -392,6 +413,15 @@ def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bo
                                        maps[start + f * res * res:start + (f + 1) * res * res]
                                        .reshape(res, res), setup.depth_seconds, light.name)
                          for f, v in enumerate(views)]
+                row = table[i]
+                if row[SH_TILES]:
+                    from texrender.shading.shadow_tiles import tile_bounds  # numba: pcf only
+
+                    t0 = time.perf_counter()
+                    first = int(row[SH_TILES])
+                    tile_bounds(faces[0], int(row[SH_APRON]), EMPTY_DEPTH,
+                                maps[first:start + size])
+                    setup.tile_seconds[light.name] = time.perf_counter() - t0
         if want_light_depth:
             shown = [np.where(m < EMPTY_DEPTH, m, np.float32(far)) for m in faces]
             setup.light_depth[light.name] = shown[0] if len(shown) == 1 else _cross_layout(shown)
