@@ -71,6 +71,7 @@ def _bounds(depth, apron=3):
 
 
 def test_tile_bounds_equal_the_numpy_reference():
+    assert 1 << T.TILE_SHIFT == T.TILE
     depth = _synthetic_map()
     got = _bounds(depth).reshape(T.tile_count(RES), T.tile_count(RES), T.TILE_FLOATS)
     want, unbounded = _numpy_bounds(depth, 3)
@@ -127,7 +128,7 @@ def test_proof_never_contradicts_the_taps_and_decides_most_windows():
         cb = cb0 + rng.choice([0.0, 1e-3, -0.05])
         cc = cc0 + rng.choice([0.0, -1e-3, 0.04])
         bias = rng.choice([1e-3, 1e-5, 0.0])
-        v = _proven(maps, 7, RES, ix0, ix1, iy0, iy1, tx, ty, SCALE, ca, cb, cc, bias)
+        v = _proven(maps, 7, RES, tx, ty, 2.5, SCALE, S2, ca, cb, cc, bias)
         taps = _taps(depth, ix0, ix1, iy0, iy1, ca, cb, cc, bias)
         decided[v] += 1
         if v == 1.0:
@@ -146,16 +147,17 @@ def test_a_flat_receiver_is_proven_lit_and_one_under_the_box_shadowed():
     depth = _synthetic_map()
     maps = _bounds(depth)
     ca, cb, cc = PLANE
-    lit = _proven(maps, 0, RES, *_window(20.3, 100.7), 20.3, 100.7, SCALE, ca, cb, cc, 1e-4)
-    under = _proven(maps, 0, RES, *_window(55.5, 55.5), 55.5, 55.5, SCALE, ca, cb, cc, 1e-4)
-    edge = _proven(maps, 0, RES, *_window(40.2, 55.5), 40.2, 55.5, SCALE, ca, cb, cc, 1e-4)
-    beside_empty = _proven(maps, 0, RES, *_window(110.0, 100.0), 110.0, 100.0, SCALE, ca, cb,
-                           cc, 1e-4)
+
+    def proven(tx, ty):
+        return _proven(maps, 0, RES, tx, ty, 2.5, SCALE, S2, ca, cb, cc, 1e-4)
+
+    lit, under, edge = proven(20.3, 100.7), proven(55.5, 55.5), proven(40.2, 55.5)
+    beside_empty = proven(110.0, 100.0)
     assert (lit, under, edge) == (1.0, 0.0, -1.0)
     assert beside_empty == 1.0  # empty texels are lit: they never spoil a lit proof
 
 
-def _occluder_scene(technique="pcf", kernel=5):
+def _occluder_scene(technique="pcf", kernel=5, aovs=("shadow",)):
     from test_shadows import SQUARE, top_down_scene
 
     return top_down_scene([{"type": "directional", "direction": [1.0, -1.0, 0.3],
@@ -163,24 +165,52 @@ def _occluder_scene(technique="pcf", kernel=5):
                                        "kernel": kernel}}],
                           [SQUARE, {"mesh": "sphere", "radius": 0.4, "segments": [32, 16],
                                     "translate": [2.0, 0.6, 0.4], "material": "m"}],
-                          aovs=("shadow",))
+                          aovs=aovs)
 
 
-@pytest.mark.parametrize("kernel", [5, 8])
-def test_renders_are_bit_identical_with_and_without_the_bounds(monkeypatch, kernel):
+# With a shadow AOV the lookups go through map_visibility (which also returns the test code);
+# without, the shading loop's own fast path (ortho_pcf_proven) asks the bounds first.
+@pytest.mark.parametrize("kernel,aovs", [(5, ("shadow",)), (8, ("shadow",)), (5, ())])
+def test_renders_are_bit_identical_with_and_without_the_bounds(monkeypatch, kernel, aovs):
     from texrender.shading import shadows
 
-    scene = _occluder_scene(kernel=kernel)
+    scene = _occluder_scene(kernel=kernel, aovs=aovs)
     with_bounds = texrender.render(scene)
     assert "light0" in with_bounds.stats["shadow_tile_bounds"]
-    vis = with_bounds.aovs["shadow"]["light0"]
-    assert (vis == 1.0).mean() > 0.5 and (vis == 0.0).mean() > 0.05
-    assert ((vis > 0.0) & (vis < 1.0)).sum() > 100  # real penumbrae, filtered by the taps
     monkeypatch.setattr(shadows, "_tile_floats", lambda light: 0)
     without = texrender.render(scene)
     assert without.stats["shadow_tile_bounds"] == {}
     np.testing.assert_array_equal(with_bounds.image, without.image)
-    np.testing.assert_array_equal(vis, without.aovs["shadow"]["light0"])
+    if aovs:
+        vis = with_bounds.aovs["shadow"]["light0"]
+        assert (vis == 1.0).mean() > 0.5 and (vis == 0.0).mean() > 0.05
+        assert ((vis > 0.0) & (vis < 1.0)).sum() > 100  # real penumbrae, from the taps
+        np.testing.assert_array_equal(vis, without.aovs["shadow"]["light0"])
+
+
+@pytest.mark.parametrize("aovs", [("shadow",), ()])
+def test_the_render_takes_the_proof(monkeypatch, aovs):
+    """Bounds that claim every block is flat far below its stored depth prove every bounded
+    window lit: the shadow disappears, so the render really asks the bounds."""
+    from texrender.shading import shadow_tiles
+
+    real = shadow_tiles.tile_bounds
+
+    def claims_lit(depth, apron, empty, out):
+        real(depth, apron, empty, out)
+        out[3::T.TILE_FLOATS] = 1e30  # rmin: stored depth far behind every receiver
+
+    def dark(result):  # shadowed floor: the beauty, or the visibility AOV
+        if aovs:
+            return (result.aovs["shadow"]["light0"] == 0.0).sum()
+        return ((result.image.max(axis=2) < 0.05) & (result.alpha > 0.0)).sum()  # no ambient
+
+    honest = dark(texrender.render(_occluder_scene(aovs=aovs)))
+    monkeypatch.setattr(shadow_tiles, "tile_bounds", claims_lit)
+    lied_to = dark(texrender.render(_occluder_scene(aovs=aovs)))
+    assert honest > 1000
+    # What stays dark faces away from the light (the sphere's far side): no lookup at all.
+    assert lied_to < 0.2 * honest  # (measured: 7 % with the AOV, 12 % in the beauty)
 
 
 def test_only_orthographic_pcf_maps_get_bounds():

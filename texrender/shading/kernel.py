@@ -27,7 +27,7 @@ from texrender.shading.envmap import (BR_CONE, BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_K
                                       KIND_LATLONG, box_project, env_lookup,
                                       env_lookup_batch, env_lookup_roughness, reflect,
                                       reflect_derivative, sh_irradiance)
-from texrender.shading.shadow_lookup import map_visibility
+from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
 from texrender.textures.sampling import mip_level, sample
 from texrender.textures.table import TEX_HEIGHT, TEX_WIDTH
 
@@ -165,9 +165,14 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
                                           lpx, lpy, lpz, ray_eps)
                     code = 0 if vis > np.float32(0.0) else 1
                 else:
-                    vis, code = map_visibility(maps, table, i, qx, qy, qz, gx, gy, gz,
-                                               np.float64(lx), np.float64(ly), np.float64(lz),
-                                               lpx, lpy, lpz, want_shadow)
+                    vis = np.float32(-1.0)
+                    if not want_shadow:  # (the shadow-test AOV wants map_visibility's code)
+                        vis = np.float32(ortho_pcf_proven(maps, table, i, qx, qy, qz, gx, gy,
+                                                          gz))
+                    if vis < np.float32(0.0):
+                        vis, code = map_visibility(maps, table, i, qx, qy, qz, gx, gy, gz,
+                                                   np.float64(lx), np.float64(ly),
+                                                   np.float64(lz), lpx, lpy, lpz, want_shadow)
             irr *= vis
             if want_shadow:
                 shadow_acc[i] += w * vis

@@ -12,7 +12,8 @@ Taps are the texels under an N x N texel box around the lookup point, each weigh
 overlap with the box (exact area-weighted PCF; N = 1 is bilinear PCF). Perspective maps (spot,
 cube) store radial distance from the light, orthographic maps depth along the light; a cube
 tap that leaves its face is redirected, by direction, into the neighbouring face, so filtering
-crosses face edges.
+crosses face edges. An orthographic PCF window that per-block depth bounds (shadow_tiles)
+prove wholly lit or wholly shadowed takes no tap at all (_proven): the same value, bit for bit.
 """
 
 from __future__ import annotations
@@ -124,15 +125,11 @@ def _tap(maps, table, i, face, ix, iy, px, py, pz, nx, ny, nz, lx, ly, lz, ortho
 
 
 @inline_kernel
-def _receiver(table, i, face, px, py, pz, nx, ny, nz, lx, ly, lz, ortho):
-    """Coefficients of the receiver plane's depth as a function of the tap's view-plane
-    position (x, y): orthographic a + b x + c y; perspective k sqrt(x^2 + y^2 + 1) / (m . (x,
-    y, -1)) with m the normal in the face's view space and k = n . (p - light)."""
+def _receiver(table, i, face, px, py, pz, nx, ny, nz, lx, ly, lz):
+    """Perspective maps: coefficients of the receiver plane's depth as a function of the
+    tap's view-plane position (x, y), k sqrt(x^2 + y^2 + 1) / (m . (x, y, -1)) with m the
+    normal in the face's view space and k = n . (p - light). (Orthographic: _ortho_frame.)"""
     mx, my, mz = _rotate(table, i, face, nx, ny, nz)
-    if ortho:
-        vx, vy, vz = _view(table, i, face, px, py, pz)
-        den = mz if abs(mz) > _GRAZING else (_GRAZING if mz >= 0.0 else -_GRAZING)
-        return -vz - (mx * vx + my * vy) / den, mx / den, my / den, 0.0
     k = nx * (px - lx) + ny * (py - ly) + nz * (pz - lz)
     return k, mx, my, mz
 
@@ -153,62 +150,105 @@ def _tap_fast(maps, base, res, ix, iy, ortho, scale, ca, cb, cc, cd):
 
 
 @inline_kernel
-def _frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz):
-    """Face, continuous texel coords, texel world size, depth and the normal-offset point."""
-    ortho = table[i, S.SH_ORTHO] != 0.0
-    res = table[i, S.SH_RES]
+def _ortho_frame(table, i, px, py, pz, gx, gy, gz):
+    """Orthographic maps: continuous texel coords, texel size, the normal-offset point q and
+    the receiver plane's depth ca + cb x + cc y over the view plane. With m = R g the normal
+    in view space, m_z = g . l, so the tangent of the angle to the light that _bias takes,
+    sqrt(1 - m_z^2) / m_z, is |(cb, cc)| = |(m_x, m_y)| / m_z: no second reciprocal."""
+    tw = table[i, S.SH_TEXEL]  # texel world size
     scale = table[i, S.SH_SCALE]
-    face = 0
-    tw = 2.0 * scale / res  # texel world size: orthographic maps, everywhere
-    if not ortho:
-        # Perspective: times the depth, before the offset moves the point.
-        if table[i, S.SH_FACES] == 6.0:
-            face = cube_face(px - lpx, py - lpy, pz - lpz)
-        vx, vy, vz = _view(table, i, face, px, py, pz)
-        tw *= max(-vz, 1e-30)
+    per_unit = table[i, S.SH_PER_UNIT]  # res / (2 scale)
+    off = table[i, S.SH_NORMAL_BIAS] * tw
+    qx = px + gx * off
+    qy = py + gy * off
+    qz = pz + gz * off
+    vx, vy, vz = _view(table, i, 0, qx, qy, qz)
+    mx, my, mz = _rotate(table, i, 0, gx, gy, gz)
+    inv = 1.0 / (mz if abs(mz) > _GRAZING else (_GRAZING if mz >= 0.0 else -_GRAZING))
+    cb = mx * inv
+    cc = my * inv
+    return ((vx + scale) * per_unit, (scale - vy) * per_unit, tw, qx, qy, qz,
+            -vz - (cb * vx + cc * vy), cb, cc)
+
+
+@inline_kernel
+def _ortho_bias(table, i, tw, cb, cc):
+    """_bias for an orthographic map: tan(angle to the light) = |(cb, cc)| (_ortho_frame)."""
+    return table[i, S.SH_BIAS] + table[i, S.SH_SLOPE_BIAS] * tw * math.sqrt(cb * cb + cc * cc)
+
+
+@inline_kernel
+def _proven_window(maps, table, i, tx, ty, ca, cb, cc, bias):
+    """_proven for light i's PCF window at (tx, ty) when its map has block bounds that reach
+    the whole window inside the map; -1.0 (undecided) otherwise."""
+    half = 0.5 * table[i, S.SH_KERNEL]
+    res = table[i, S.SH_RES]
+    tiles = int(table[i, S.SH_TILES])
+    if (tiles == 0 or half > table[i, S.SH_APRON] or tx - half < 0.0 or ty - half < 0.0
+            or tx + half >= res or ty + half >= res):
+        return -1.0
+    return _proven(maps, tiles, int(res), tx, ty, half, table[i, S.SH_SCALE],
+                   table[i, S.SH_TEXEL], ca, cb, cc, bias)
+
+
+@inline_kernel
+def ortho_pcf_proven(maps, table, i, px, py, pz, gx, gy, gz):
+    """Light i's visibility at p when it has an orthographic PCF map whose block bounds
+    decide the window (1.0 or 0.0), else -1.0. The common case of map_visibility, small
+    enough to inline into the shading loop: inlining all of map_visibility took 4 ns per
+    pixel off the render but added 54 s to the cold compile (120 -> 174 s)."""
+    if (table[i, S.SH_TECH] != S.TECH_PCF or table[i, S.SH_ORTHO] == 0.0
+            or table[i, S.SH_TILES] == 0.0):
+        return -1.0
+    tx, ty, tw, qx, qy, qz, ca, cb, cc = _ortho_frame(table, i, px, py, pz, gx, gy, gz)
+    return _proven_window(maps, table, i, tx, ty, ca, cb, cc, _ortho_bias(table, i, tw, cb, cc))
+
+
+@inline_kernel
+def _perspective_frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz):
+    """Perspective maps: face, continuous texel coords, texel world size at the point's
+    depth, and the normal-offset point."""
+    scale = table[i, S.SH_SCALE]
+    per_unit = table[i, S.SH_PER_UNIT]  # res / (2 scale)
+    cube = table[i, S.SH_FACES] == 6.0
+    face = cube_face(px - lpx, py - lpy, pz - lpz) if cube else 0
+    # The texel's size at the depth before the offset moves the point.
+    vx, vy, vz = _view(table, i, face, px, py, pz)
+    tw = table[i, S.SH_TEXEL] * max(-vz, 1e-30)
     off = table[i, S.SH_NORMAL_BIAS] * tw
     px += gx * off
     py += gy * off
     pz += gz * off
-    if table[i, S.SH_FACES] == 6.0:
+    if cube:
         face = cube_face(px - lpx, py - lpy, pz - lpz)
     vx, vy, vz = _view(table, i, face, px, py, pz)
-    d = -vz
-    if ortho:
-        tx = (vx / scale + 1.0) * 0.5 * res
-        ty = (1.0 - vy / scale) * 0.5 * res
-    else:
-        dd = max(d, 1e-30)
-        tx = (vx / (dd * scale) + 1.0) * 0.5 * res
-        ty = (1.0 - vy / (dd * scale)) * 0.5 * res
-    return face, tx, ty, tw, px, py, pz
+    inv_d = 1.0 / max(-vz, 1e-30)
+    return (face, (vx * inv_d + scale) * per_unit, (scale - vy * inv_d) * per_unit, tw, px, py,
+            pz)
 
 
 @inline_kernel
 def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, lpy, lpz,
-             ortho, scale, res, cube, bias):
-    """Visibility under a width x width texel box centred at (tx, ty), area-weighted."""
+             ortho, scale, res, cube, ca, cb, cc, cd, bias):
+    """Visibility under a width x width texel box centred at (tx, ty), area-weighted;
+    ``ca .. cd`` are the receiver plane's coefficients (_ortho_frame, _receiver)."""
     half = 0.5 * width
     x0 = tx - half
     y0 = ty - half
+    x1 = tx + half
+    y1 = ty + half
+    # floor(x0) >= 0 and floor(x1) < res, compared before any integer conversion.
+    inside = x0 >= 0.0 and y0 >= 0.0 and x1 < res and y1 < res
     ix0 = int(math.floor(x0))
     iy0 = int(math.floor(y0))
-    ix1 = int(math.floor(tx + half))
-    iy1 = int(math.floor(ty + half))
+    ix1 = int(math.floor(x1))
+    iy1 = int(math.floor(y1))
     base = int(table[i, S.SH_OFFSET]) + face * res * res
-    ca, cb, cc, cd = _receiver(table, i, face, px, py, pz, gx, gy, gz, lpx, lpy, lpz, ortho)
-    if ix0 >= 0 and iy0 >= 0 and ix1 < res and iy1 < res:
-        # The whole box inside the face (almost every pixel): first the map's block bounds,
-        # which decide most windows without a tap; then no per-tap bounds or face checks,
-        # branch-free compares, row sums weighted once per row.
-        tiles = int(table[i, S.SH_TILES])
-        if tiles != 0 and half <= table[i, S.SH_APRON]:
-            proven = _proven(maps, tiles, res, ix0, ix1, iy0, iy1, tx, ty, scale, ca, cb, cc,
-                             bias)
-            if proven >= 0.0:
-                return proven
-        return _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, tx + half, ty + half,
-                           ortho, scale, ca, cb, cc, cd, bias) / (width * width)
+    if inside:
+        # The whole box inside the face (almost every pixel): no per-tap bounds or face
+        # checks, branch-free compares, row sums weighted once per row.
+        return _pcf_inside(maps, base, res, ix0, ix1, iy0, iy1, x0, y0, x1, y1, ortho, scale,
+                           ca, cb, cc, cd, bias) / (width * width)
     lit = 0.0
     for iy in range(iy0, iy1 + 1):
         wy = min(iy + 1.0, ty + half) - max(float(iy), y0)
@@ -233,31 +273,30 @@ def _pcf_box(maps, table, i, face, tx, ty, width, px, py, pz, gx, gy, gz, lpx, l
 
 
 @inline_kernel
-def _proven(maps, tiles, res, ix0, ix1, iy0, iy1, tx, ty, scale, ca, cb, cc, bias):
-    """1.0 if every tap of the window [ix0, ix1] x [iy0, iy1] is lit, 0.0 if every one is
-    shadowed, by the block bounds of shadow_tiles (orthographic maps); -1.0 when they cannot
-    tell. Stored depth is within [P + rmin, P + rmax] of the block's plane P over the window,
-    and the prediction ca + cb x + cc y is linear in the texel indices as P is, so
+def _proven(maps, tiles, res, tx, ty, half, scale, s2, ca, cb, cc, bias):
+    """1.0 if every tap of the half-width ``half`` window at (tx, ty) is lit, 0.0 if every one
+    is shadowed, by the block bounds of shadow_tiles (orthographic maps); -1.0 when they
+    cannot tell. Stored depth is within [P + rmin, P + rmax] of the block's plane P over the
+    window, and the prediction ca + cb x + cc y is linear in the texel indices as P is, so
     (stored - predicted) is bounded by its linear part at the window's centre plus the
-    slopes' reach to the corners."""
-    bx = int(tx) // T.TILE
-    by = int(ty) // T.TILE
-    k = tiles + (by * ((res + T.TILE - 1) // T.TILE) + bx) * T.TILE_FLOATS
+    slopes' reach to the corners. The taps' indices floor(tx - half) .. floor(tx + half) lie in
+    [tx - half - 1, tx + half]: the bound is taken over that interval, which needs no floor."""
+    bx = int(tx) >> T.TILE_SHIFT  # tx >= 0: truncation is the floor
+    by = int(ty) >> T.TILE_SHIFT
+    k = tiles + (by * ((res + T.TILE - 1) >> T.TILE_SHIFT) + bx) * T.TILE_FLOATS
     a = np.float64(maps[k])
     gx = np.float64(maps[k + 1])
     gy = np.float64(maps[k + 2])
-    s2 = 2.0 * scale / res  # texel size: x = (ix + 0.5) s2 - scale, y = scale - (iy + 0.5) s2
-    xm = 0.5 * (ix0 + ix1)
-    ym = 0.5 * (iy0 + iy1)
-    pc = ca + cb * ((xm + 0.5) * s2 - scale) + cc * (scale - (ym + 0.5) * s2)
-    lc = a + gx * (xm - T.tile_centre(bx, res)) + gy * (ym - T.tile_centre(by, res)) - pc
-    spread = abs(gx - cb * s2) * (0.5 * (ix1 - ix0)) + abs(gy + cc * s2) * (0.5 * (iy1 - iy0))
-    # Covers the float64 rounding of this bound and of the taps' own compares: ~1e-16 per
-    # operation on values up to this size, so 1e-10 of it is six orders to spare.
+    # s2 = 2 scale / res, the texel size: x = (ix + 0.5) s2 - scale, y = scale - (iy + 0.5) s2
+    h = half + 0.5
+    pc = ca + cb * (tx * s2 - scale) + cc * (scale - ty * s2)  # at index (tx - 0.5, ty - 0.5)
+    lc = a + gx * (tx - 0.5 - T.tile_centre(bx, res)) + gy * (ty - 0.5 - T.tile_centre(by, res))
+    lc -= pc
+    spread = (abs(gx - cb * s2) + abs(gy + cc * s2)) * h
     margin = 1e-10 * (1.0 + abs(a) + abs(ca) + (abs(cb) + abs(cc)) * scale)
     if lc - spread + np.float64(maps[k + 3]) >= margin - bias:
         return 1.0  # stored >= predicted - bias at every tap: each compare passes
-    reach = abs(pc) + (abs(cb) * (ix1 - ix0) + abs(cc) * (iy1 - iy0)) * (0.5 * s2)
+    reach = abs(pc) + (abs(cb) + abs(cc)) * (h * s2)
     if lc + spread + np.float64(maps[k + 4]) < -bias - _REL_EPS * reach - margin:
         return 0.0  # below even the rounding allowance at every tap: each compare fails
     return -1.0
@@ -299,17 +338,26 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
     1 shadowed, 2 lit only thanks to the bias (the classic "almost the same" band); without
     ``want_code``, PCF and VSM skip that single compare and return code 0.
 
-    A real call (jit.device_kernel), not inlined into _lights: the shading time is the same
-    within noise, and the cold compile of the showcase 23 s shorter (159.5 -> 136.4 s;
-    _lights alone 45 -> 17 s plus 12 s for this function).
+    Orthographic PCF first asks the map's block bounds (_proven), which decide almost every
+    window without a tap; the shading loop asks them itself first (ortho_pcf_proven), so
+    this real call (jit.device_kernel: a shorter cold compile than inlining) is only made
+    for the rest.
     """
     tech = int(table[i, S.SH_TECH])
     ortho = table[i, S.SH_ORTHO] != 0.0
     cube = table[i, S.SH_FACES] == 6.0
     res = int(table[i, S.SH_RES])
     scale = table[i, S.SH_SCALE]
-    face, tx, ty, tw, qx, qy, qz = _frame(table, i, px, py, pz, gx, gy, gz, lpx, lpy, lpz)
-    bias = _bias(table, i, tw, gx, gy, gz, lx, ly, lz)
+    if ortho:
+        face = 0
+        tx, ty, tw, qx, qy, qz, ca, cb, cc = _ortho_frame(table, i, px, py, pz, gx, gy, gz)
+        cd = 0.0
+        bias = _ortho_bias(table, i, tw, cb, cc)
+    else:
+        face, tx, ty, tw, qx, qy, qz = _perspective_frame(table, i, px, py, pz, gx, gy, gz,
+                                                          lpx, lpy, lpz)
+        bias = _bias(table, i, tw, gx, gy, gz, lx, ly, lz)
+        ca, cb, cc, cd = _receiver(table, i, face, qx, qy, qz, gx, gy, gz, lpx, lpy, lpz)
     code = 0
     predicted = 0.0
     if want_code or tech == S.TECH_HARD or tech == S.TECH_PCSS:
@@ -318,8 +366,12 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
         # inline kernel costs compile time, ~8 s for _pcf_box.)
         ix = int(math.floor(tx))
         iy = int(math.floor(ty))
-        stored, predicted = _tap(maps, table, i, face, ix, iy, qx, qy, qz, gx, gy, gz,
-                                 lpx, lpy, lpz, ortho, scale, res, cube)
+        if 0 <= ix < res and 0 <= iy < res:
+            stored, predicted = _tap_fast(maps, int(table[i, S.SH_OFFSET]) + face * res * res,
+                                          res, ix, iy, ortho, scale, ca, cb, cc, cd)
+        else:
+            stored, predicted = _tap(maps, table, i, face, ix, iy, qx, qy, qz, gx, gy, gz,
+                                     lpx, lpy, lpz, ortho, scale, res, cube)
         slack = bias + _REL_EPS * abs(predicted)
         if stored < predicted - slack:
             code = 1
@@ -329,8 +381,14 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
         return (np.float32(1.0) if code != 1 else np.float32(0.0)), code
     if tech == S.TECH_PCF:
         width = table[i, S.SH_KERNEL]
+        if ortho:
+            # The map's block bounds decide most windows without a tap.
+            proven = _proven_window(maps, table, i, tx, ty, ca, cb, cc, bias)
+            if proven >= 0.0:
+                return np.float32(proven), code
         return np.float32(_pcf_box(maps, table, i, face, tx, ty, width, qx, qy, qz, gx, gy,
-                                   gz, lpx, lpy, lpz, ortho, scale, res, cube, bias)), code
+                                   gz, lpx, lpy, lpz, ortho, scale, res, cube, ca, cb, cc, cd,
+                                   bias)), code
     if tech == S.TECH_VSM:
         return _vsm(maps, table, i, face, tx, ty, qx, qy, qz, lpx, lpy, lpz, ortho, bias), code
     # PCSS: blocker search, then a penumbra that grows with the receiver-blocker distance.
@@ -364,7 +422,8 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
         penumbra = 2.0 * size * (d_r - d_b) / max(d_b, 1e-30) / tw
     width = min(max(penumbra, 1.0), _MAX_PENUMBRA)
     return np.float32(_pcf_box(maps, table, i, face, tx, ty, width, qx, qy, qz, gx, gy, gz,
-                               lpx, lpy, lpz, ortho, scale, res, cube, bias)), code
+                               lpx, lpy, lpz, ortho, scale, res, cube, ca, cb, cc, cd,
+                               bias)), code
 
 
 @inline_kernel

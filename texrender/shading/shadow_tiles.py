@@ -23,9 +23,10 @@ import numpy as np
 
 from texrender.jit import kernel, parallel_kernel, prange
 
-TILE = 16          # texels per block side. Measured on the example's 2048^2 map (2 threads):
-                   # 8 -> 5.1 ms for the bounds, 16 -> 3.2 ms, 32 -> 2.5 ms; lookups with 8 or
-                   # 16 cost the same (each window's block is still flat), with 32 ~10 % more
+TILE = 16          # texels per block side (2^TILE_SHIFT). On the example's 2048^2 map, 2
+                   # threads: 8 -> 5.1 ms for the bounds, 16 -> 3.2 ms, 32 -> 2.5 ms; lookups
+                   # with 8 or 16 cost the same, with 32 ~10 % more (more windows undecided)
+TILE_SHIFT = 4     # log2(TILE)
 TILE_FLOATS = 5    # A, Gx, Gy, rmin, rmax
 UNBOUNDED = np.float32(3.0e38)  # a residual range that proves nothing (finite, like EMPTY_DEPTH)
 _EMPTY_SEEN = 1e37  # a residual this large is an empty texel's: real depths are world units

@@ -49,6 +49,8 @@ SH_ACTIVE = 15       # 0 when the pass was skipped (nothing it could shade is vi
 SH_TILES = 16        # pcf, orthographic: first float of the map's block bounds (shadow_tiles),
                      # 0 for none
 SH_APRON = 17        # texels the bounded blocks reach past their edges (>= half the pcf width)
+SH_TEXEL = 18        # 2 scale / res: a texel's size (ortho: world; perspective: at depth 1)
+SH_PER_UNIT = 19     # res / (2 scale), its inverse: lookups multiply instead of dividing
 SH_VIEW = 32         # 12 per face: rows 0..2 of camera_from_world (3 x 4)
 SH_SIZE = SH_VIEW + 12 * 6
 
@@ -357,6 +359,8 @@ def setup_shadows(scene, geom, receivers: Receivers | None, want_light_depth: bo
             row[SH_FACES] = len(views)
             row[SH_ORTHO] = 1.0 if ortho else 0.0
             row[SH_SCALE] = scale
+            row[SH_TEXEL] = 2.0 * scale / res
+            row[SH_PER_UNIT] = res / (2.0 * scale)
             row[SH_NEAR] = near
             row[SH_FAR] = far
             for f, v in enumerate(views):
