@@ -72,6 +72,7 @@ def _bounds(depth, apron=3):
 
 def test_tile_bounds_equal_the_numpy_reference():
     assert 1 << T.TILE_SHIFT == T.TILE
+    assert [T.tile_count(n) for n in (16, 17, 128, 2048)] == [1, 2, 8, 128]
     depth = _synthetic_map()
     got = _bounds(depth).reshape(T.tile_count(RES), T.tile_count(RES), T.TILE_FLOATS)
     want, unbounded = _numpy_bounds(depth, 3)

@@ -283,7 +283,7 @@ def _proven(maps, tiles, res, tx, ty, half, scale, s2, ca, cb, cc, bias):
     [tx - half - 1, tx + half]: the bound is taken over that interval, which needs no floor."""
     bx = int(tx) >> T.TILE_SHIFT  # tx >= 0: truncation is the floor
     by = int(ty) >> T.TILE_SHIFT
-    k = tiles + (by * ((res + T.TILE - 1) >> T.TILE_SHIFT) + bx) * T.TILE_FLOATS
+    k = tiles + (by * T.tile_count(res) + bx) * T.TILE_FLOATS
     a = np.float64(maps[k])
     gx = np.float64(maps[k + 1])
     gy = np.float64(maps[k + 2])

@@ -34,9 +34,10 @@ _WIDEN = 1e-6      # rmin / rmax are widened by this relative amount before floa
                    # (float32 rounds by at most 6e-8 relative), so the stored range still holds
 
 
-def tile_count(res: int) -> int:
-    """Blocks per map side."""
-    return (res + TILE - 1) // TILE
+@kernel
+def tile_count(res):
+    """Blocks per map side (the layout of the bounds: tile_bounds, the lookups, the budget)."""
+    return (res + TILE - 1) >> TILE_SHIFT
 
 
 @kernel
@@ -53,7 +54,7 @@ def tile_bounds(depth, apron, empty, out):
     Each row of blocks is one work item writing only its own floats: the result does not
     depend on the thread count."""
     res = depth.shape[0]
-    nt = (res + TILE - 1) // TILE
+    nt = tile_count(res)
     for by in prange(nt):
         cy = tile_centre(by, res)
         y0 = max(by * TILE - apron, 0)
