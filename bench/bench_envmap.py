@@ -92,7 +92,7 @@ def _lookup_kernel(env_data, env_info, dirs, cones, out):
 def _batch_kernel(env_data, env_info, rec, work, out):
     """Row by row through env_lookup_batch, as the shading kernel defers mirror lookups."""
     for y in prange(rec.shape[0]):
-        em.env_lookup_batch(env_data, env_info, rec[y], rec.shape[2], work[y], out[y])
+        em.env_lookup_batch(env_data, env_info, rec[y], 0, rec.shape[2], False, work[y], out[y])
 
 
 @parallel_kernel

@@ -513,66 +513,154 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
 
 # Fields of the batch's float32 records and work rows (one column per lookup: structure of
 # arrays, so the first loop of env_lookup_batch reads each field with unit stride and LLVM
-# vectorises it; with (n, 5) records it stayed scalar, 11.6 vs 1.7 ns per lookup).
-BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)  # direction, cone width, the caller's weight
-BATCH_REC = 5
+# vectorises it; with (n, 5) records it stayed scalar, 11.6 vs 1.7 ns per lookup). A batch
+# holds direction records (look up direction BR_X..BR_Z with cone BR_CONE) or mirror records
+# (BR_X..BR_Z hold the unit normal n; the batch computes the reflection of v about n and its
+# cone from the differentials, see mirror_cone), never both: a select between the two would
+# compute on unset fields, and garbage that happens to be subnormal costs a microcode assist
+# per lane (measured: background lookups went from 10 to 30 ns on one thread).
+BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)  # BR_CONE: direction records only
+BR_V = 5      # 3: v, the unit vector towards the eye (mirror records, as all below)
+BR_DN_X = 8   # 3: the change of n one pixel right
+BR_DN_Y = 11  # 3: ... one pixel down
+BR_DV_X = 14  # 3: the change of v one pixel right
+BR_DV_Y = 17  # 3: ... one pixel down
+BATCH_REC = 20
 BW_U, BW_V, BW_F, BW_OK = range(4)
 BATCH_WORK = 4
 
 
-@device_kernel
-def env_lookup_batch(env_data, env_info, rec, n, work, out):
-    """``out[k] = env_lookup(rec[BR_X:BR_Z + 1, k], rec[BR_CONE, k])`` for the first ``n``
-    records of a lat-long environment (``info`` kind KIND_LATLONG: lat-long and cube maps).
+@kernel
+def mirror_cone(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dnx_y, dny_y, dnz_y, dvx_x, dvy_x,
+                dvz_x, dvx_y, dvy_y, dvz_y):
+    """(rx, ry, rz, cone) of a mirror: r = reflect(n, v) and the cone width, the larger of
+    |dr| one pixel right and one pixel down (reflect_derivative of the changes dn, dv)."""
+    rx, ry, rz = reflect(nx, ny, nz, vx, vy, vz)
+    ax, ay, az = reflect_derivative(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dvx_x, dvy_x,
+                                    dvz_x)
+    bx, by, bz = reflect_derivative(nx, ny, nz, vx, vy, vz, dnx_y, dny_y, dnz_y, dvx_y, dvy_y,
+                                    dvz_y)
+    return rx, ry, rz, math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
 
-    The shading kernel collects a row's mirror reflections and looks them up here, after the
-    row: the direction-to-(u, v) maths (rotation, two arctangent polynomials, a square root,
-    two divisions: most of a lookup) then runs in one loop of independent iterations over
-    unit-stride columns, which LLVM vectorises (8 lookups per AVX2 instruction), instead of
-    one long dependency chain per pixel between the rest of the shading; the texel fetches
-    follow in a second, scalar loop. ``rec`` is (BATCH_REC, >= n) and ``work`` (BATCH_WORK,
-    >= n) float32. The same helpers as env_lookup, so the results are bit-identical to it
-    (tests/test_envmap.py).
+
+@device_kernel
+def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, work, out):
+    """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
+    from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n) in a lat-long environment (``info``
+    kind KIND_LATLONG: lat-long and cube maps). Direction records (``mirror`` False) give
+    ``env_lookup(rec[BR_X:BR_Z + 1, k], rec[BR_CONE, k])``; mirror records the lookup of
+    mirror_cone's reflection and cone from their n, v, dn and dv fields.
+
+    The shading kernel collects a row's mirror reflections (and background) and looks them
+    up here, after the row: the reflection, its cone and the direction-to-(u, v) maths
+    (rotation, two arctangent polynomials, square roots, divisions: most of a lookup) then
+    run in one loop of independent iterations over unit-stride columns, which LLVM
+    vectorises (8 lookups per AVX2 instruction), instead of one long dependency chain per
+    pixel between the rest of the shading; the texel fetches follow in scalar loops.
+    ``work`` is (BATCH_WORK, >= n) float32. The same helpers as env_lookup, so a direction
+    record's result is bit-identical to it, and a mirror record's to env_lookup of
+    mirror_cone's result (tests/test_envmap.py).
     """
     wu = work[BW_U, 0:n]
     wv = work[BW_V, 0:n]
     wf = work[BW_F, 0:n]
     wok = work[BW_OK, 0:n]
-    rx = rec[BR_X, 0:n]
-    ry = rec[BR_Y, 0:n]
-    rz = rec[BR_Z, 0:n]
-    rc = rec[BR_CONE, 0:n]
+    # Row slices of the whole C-contiguous rec are unit-stride (rec[:, lo:] would not be).
+    rx = rec[BR_X, lo:lo + n]
+    ry = rec[BR_Y, lo:lo + n]
+    rz = rec[BR_Z, lo:lo + n]
+    rc = rec[BR_CONE, lo:lo + n]
+    vx = rec[BR_V, lo:lo + n]
+    vy = rec[BR_V + 1, lo:lo + n]
+    vz = rec[BR_V + 2, lo:lo + n]
+    ax = rec[BR_DN_X, lo:lo + n]
+    ay = rec[BR_DN_X + 1, lo:lo + n]
+    az = rec[BR_DN_X + 2, lo:lo + n]
+    bx = rec[BR_DN_Y, lo:lo + n]
+    by = rec[BR_DN_Y + 1, lo:lo + n]
+    bz = rec[BR_DN_Y + 2, lo:lo + n]
+    cx = rec[BR_DV_X, lo:lo + n]
+    cy = rec[BR_DV_X + 1, lo:lo + n]
+    cz = rec[BR_DV_X + 2, lo:lo + n]
+    ex = rec[BR_DV_Y, lo:lo + n]
+    ey = rec[BR_DV_Y + 1, lo:lo + n]
+    ez = rec[BR_DV_Y + 2, lo:lo + n]
     h0 = env_info[1, EL_HEIGHT]
+    w0 = env_info[1, EL_WIDTH]
     scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
+    if mirror:
+        for k in range(n):
+            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx[k], vy[k], vz[k], ax[k],
+                                           ay[k], az[k], bx[k], by[k], bz[k], cx[k], cy[k],
+                                           cz[k], ex[k], ey[k], ez[k])
+            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+            a, b = _latlong_coords(x, y, z)
+            wu[k] = a
+            wv[k] = b
+            wf[k] = cone * scale
+            wok[k] = _ONE if ok else _ZERO
+    else:
+        for k in range(n):
+            ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
+            a, b = _latlong_coords(x, y, z)
+            wu[k] = a
+            wv[k] = b
+            wf[k] = rc[k] * scale
+            wok[k] = _ONE if ok else _ZERO
+    # Level 0 for every lookup, in a loop without branches or calls (a footprint up to one
+    # texel, no second level: most mirror and background lookups; -2 ns per lookup against
+    # _pick_level and _mip_fetch for all), then the others again through them.
+    base = env_info[1, EL_OFFSET]
+    one = np.uint64(1)
+    two = np.uint64(2)
     for k in range(n):
-        ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
-        a, b = _latlong_coords(x, y, z)
-        wu[k] = a
-        wv[k] = b
-        wf[k] = rc[k] * scale
-        wok[k] = _ONE if ok else _ZERO
+        i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
+        k0 = np.uint64(base + 3 * (w0 * j0 + i0))
+        k1 = np.uint64(base + 3 * (w0 * j0 + i1))
+        k2 = np.uint64(base + 3 * (w0 * j1 + i0))
+        k3 = np.uint64(base + 3 * (w0 * j1 + i1))
+        r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
+                            env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
+        r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
+                            env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
+        out[k, 0], out[k, 1], out[k, 2] = _lerp3(r0, g0, b0, r1, g1, b1, fy)
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     for k in range(n):
-        level, t = _pick_level(wf[k], n_levels)
-        r, g, b = _mip_fetch(env_data, env_info, wu[k], wv[k], level, t, False)
-        ok = wok[k] != _ZERO
-        out[k, 0] = r if ok else mr
-        out[k, 1] = g if ok else mg
-        out[k, 2] = b if ok else mb
+        if wf[k] > _ONE or wok[k] == _ZERO:  # _pick_level's level 0 is f <= 1 (or NaN)
+            level, t = _pick_level(wf[k], n_levels)
+            r, g, b = _mip_fetch(env_data, env_info, wu[k], wv[k], level, t, False)
+            ok = wok[k] != _ZERO
+            out[k, 0] = r if ok else mr
+            out[k, 1] = g if ok else mg
+            out[k, 2] = b if ok else mb
 
 
 # ---------------------------------------------------------------- batch kernels
 
 @parallel_kernel
-def env_lookup_batch_many(env_data, env_info, rec, work, out, chunk):
-    """env_lookup_batch over ``rec`` (BATCH_REC, n) in chunks of ``chunk`` records (work:
-    (chunks, BATCH_WORK, chunk)), for tests and benchmarks."""
+def env_lookup_batch_many(env_data, env_info, rec, mirror, work, out, chunk):
+    """env_lookup_batch over ``rec`` (BATCH_REC, n), direction or ``mirror`` records, in chunks
+    of ``chunk`` records (work: (chunks, BATCH_WORK, chunk)), for tests and benchmarks."""
     n = rec.shape[1]
     for c in prange(work.shape[0]):
         lo = c * chunk
         hi = min(lo + chunk, n)
-        env_lookup_batch(env_data, env_info, rec[:, lo:hi], hi - lo, work[c], out[lo:hi])
+        env_lookup_batch(env_data, env_info, rec, lo, hi - lo, mirror, work[c], out[lo:hi])
+
+
+@parallel_kernel
+def mirror_cone_many(rec, out):
+    """``out[k] = mirror_cone(...)`` (rx, ry, rz, cone) of mirror record k, for tests."""
+    for k in prange(rec.shape[1]):
+        r = mirror_cone(rec[BR_X, k], rec[BR_Y, k], rec[BR_Z, k], rec[BR_V, k],
+                        rec[BR_V + 1, k], rec[BR_V + 2, k], rec[BR_DN_X, k],
+                        rec[BR_DN_X + 1, k], rec[BR_DN_X + 2, k], rec[BR_DN_Y, k],
+                        rec[BR_DN_Y + 1, k], rec[BR_DN_Y + 2, k], rec[BR_DV_X, k],
+                        rec[BR_DV_X + 1, k], rec[BR_DV_X + 2, k], rec[BR_DV_Y, k],
+                        rec[BR_DV_Y + 1, k], rec[BR_DV_Y + 2, k])
+        for c in range(4):
+            out[k, c] = r[c]
 
 
 @parallel_kernel

@@ -23,10 +23,11 @@ from texrender.jit import (device_kernel, inline_kernel, kernel, parallel_device
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (BR_CONE, BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
+from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_DV_X, BR_DV_Y,
+                                      BR_V, BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
                                       KIND_LATLONG, box_project, env_lookup,
-                                      env_lookup_batch, env_lookup_roughness, reflect,
-                                      reflect_derivative, sh_irradiance)
+                                      env_lookup_batch, env_lookup_roughness, mirror_cone,
+                                      reflect, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
 from texrender.textures.sampling import mip_level, sample
 from texrender.textures.table import TEX_HEIGHT, TEX_WIDTH
@@ -352,7 +353,7 @@ def _normal_change(normals, i0, i1, i2, db1, db2, side):
 
 @inline_kernel
 def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_shadow,
-              shadow_acc, test_acc, w, extra, extra_acc, env):
+              shadow_acc, test_acc, w, extra, extra_acc, env, rec, col):
     """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo."""
     positions, normals, uvs, indices, tri_material, tangents = geom
     mat_f, mat_i, bind_i, bind_f = mats
@@ -391,7 +392,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             or not abs(dn) > 1e-7 * scale_n * math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
             or not abs(dist) > 1e-7 * scale_n * math.sqrt(_dot(ex, ey, ez, ex, ey, ez))):
         z = np.float32(0.0)
-        return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z
+        return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z, z
     inv_nn = 1.0 / nn
     inv_dn = 1.0 / dn
     a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
@@ -634,11 +635,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
-    # A deferred mirror lookup: weight f (0: none), direction, cone.
-    d_f = np.float32(0.0)
-    d_x = d_y = d_z = d_cone = np.float32(0.0)
+    d_f = np.float32(0.0)  # the weight of a deferred mirror lookup (0: none)
     strength = mat_f[m, T.MAT_REFLECT]
-    if extra or strength > 0.0:
+    if extra:
         # r = 2(n.v)n - v: the reflection AOV shows it with or without an environment.
         rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
     if env_p[T.E_ACTIVE] != 0.0:
@@ -650,9 +649,9 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lb += k_amb * ab * ib
         if strength > 0.0:
             # The reflection cone of the pixel: Igehy's differential of r from the change of
-            # the (interpolated) normal and of the view vector one pixel over. float32: the
-            # cone only picks MIP levels, where a relative error of 1e-6 moves a trilinear
-            # weight by 1e-6.
+            # the (interpolated) normal and of the view vector one pixel over (mirror_cone).
+            # float32: the cone only picks MIP levels, where a relative error of 1e-6 moves a
+            # trilinear weight by 1e-6.
             side = np.float32(1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0)
             dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, np.float32(db1dx),
                                                  np.float32(db2dx), side)
@@ -671,38 +670,36 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             r5z = np.float32(rays[5, 2])
             c4 = vxf * r4x + vyf * r4y + vzf * r4z
             c5 = vxf * r5x + vyf * r5y + vzf * r5z
-            ax_, ay_, az_ = reflect_derivative(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
-                                               dnz_x, (c4 * vxf - r4x) * inv_len,
-                                               (c4 * vyf - r4y) * inv_len,
-                                               (c4 * vzf - r4z) * inv_len)
-            bx_, by_, bz_ = reflect_derivative(nxf, nyf, nzf, vxf, vyf, vzf, dnx_y, dny_y,
-                                               dnz_y, (c5 * vxf - r5x) * inv_len,
-                                               (c5 * vyf - r5y) * inv_len,
-                                               (c5 * vzf - r5z) * inv_len)
-            cone = math.sqrt(max(ax_ * ax_ + ay_ * ay_ + az_ * az_,
-                                 bx_ * bx_ + by_ * by_ + bz_ * bz_))
-            qrx = rx_
-            qry = ry_
-            qrz = rz_
-            if env_p[T.E_BOX] != 0.0:
-                qrx, qry, qrz, cs = box_project(np.float32(px), np.float32(py), np.float32(pz),
-                                                np.float32(rx_), np.float32(ry_),
-                                                np.float32(rz_), env_p[T.E_BOX_MIN:T.E_BOX_MIN + 3],
-                                                env_p[T.E_BOX_MAX:T.E_BOX_MAX + 3],
-                                                env_p[T.E_CENTRE:T.E_CENTRE + 3])
-                cone *= cs
+            dvx_x = (c4 * vxf - r4x) * inv_len
+            dvy_x = (c4 * vyf - r4y) * inv_len
+            dvz_x = (c4 * vzf - r4z) * inv_len
+            dvx_y = (c5 * vxf - r5x) * inv_len
+            dvy_y = (c5 * vyf - r5y) * inv_len
+            dvz_y = (c5 * vzf - r5z) * inv_len
             rough = mat_f[m, T.MAT_ROUGHNESS]
-            # A mirror lookup in lat-long levels is deferred to the end of the row
-            # (env_lookup_batch): the caller adds f times its colour.
-            defer = not (rough > 0.0) and env_info[0, EI_KIND] == KIND_LATLONG
+            # A mirror lookup in lat-long levels without a box is deferred to the end of the
+            # row: the record carries n, v and their changes, env_lookup_batch computes the
+            # reflection, its cone and the lookup, and the caller adds f times its colour.
+            # Off the per-pixel dependency chain this saves ~10 ns per reflective pixel.
+            defer = (not (rough > 0.0) and env_info[0, EI_KIND] == KIND_LATLONG
+                     and env_p[T.E_BOX] == 0.0)
             cr = cg = cb = np.float32(0.0)
-            if rough > 0.0:
-                cr, cg, cb = env_lookup_roughness(env_data, env_info, np.float32(qrx),
-                                                  np.float32(qry), np.float32(qrz), rough,
-                                                  np.float32(cone))
-            elif not defer:
-                cr, cg, cb = env_lookup(env_data, env_info, np.float32(qrx), np.float32(qry),
-                                        np.float32(qrz), np.float32(cone))
+            if not defer:
+                qrx, qry, qrz, cone = mirror_cone(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
+                                                  dnz_x, dnx_y, dny_y, dnz_y, dvx_x, dvy_x,
+                                                  dvz_x, dvx_y, dvy_y, dvz_y)
+                if env_p[T.E_BOX] != 0.0:
+                    qrx, qry, qrz, cs = box_project(np.float32(px), np.float32(py),
+                                                    np.float32(pz), qrx, qry, qrz,
+                                                    env_p[T.E_BOX_MIN:T.E_BOX_MIN + 3],
+                                                    env_p[T.E_BOX_MAX:T.E_BOX_MAX + 3],
+                                                    env_p[T.E_CENTRE:T.E_CENTRE + 3])
+                    cone *= cs
+                if rough > 0.0:
+                    cr, cg, cb = env_lookup_roughness(env_data, env_info, qrx, qry, qrz, rough,
+                                                      cone)
+                else:
+                    cr, cg, cb = env_lookup(env_data, env_info, qrx, qry, qrz, cone)
             f = strength
             if mat_f[m, T.MAT_FRESNEL] != 0.0:
                 c = min(max(nx * vx + ny * vy + nz * vz, 0.0), 1.0)
@@ -714,16 +711,30 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             lb = lb * keep + np.float32(f) * cb
             if defer:
                 d_f = np.float32(f)
-                d_x = np.float32(qrx)
-                d_y = np.float32(qry)
-                d_z = np.float32(qrz)
-                d_cone = np.float32(cone)
+                rec[BR_X, col] = nxf
+                rec[BR_Y, col] = nyf
+                rec[BR_Z, col] = nzf
+                rec[BR_V, col] = vxf
+                rec[BR_V + 1, col] = vyf
+                rec[BR_V + 2, col] = vzf
+                rec[BR_DN_X, col] = dnx_x
+                rec[BR_DN_X + 1, col] = dny_x
+                rec[BR_DN_X + 2, col] = dnz_x
+                rec[BR_DN_Y, col] = dnx_y
+                rec[BR_DN_Y + 1, col] = dny_y
+                rec[BR_DN_Y + 2, col] = dnz_y
+                rec[BR_DV_X, col] = dvx_x
+                rec[BR_DV_X + 1, col] = dvy_x
+                rec[BR_DV_X + 2, col] = dvz_x
+                rec[BR_DV_Y, col] = dvx_y
+                rec[BR_DV_Y + 1, col] = dvy_y
+                rec[BR_DV_Y + 2, col] = dvz_y
     if extra:
         extra_acc[8] += w * np.float32(rx_)
         extra_acc[9] += w * np.float32(ry_)
         extra_acc[10] += w * np.float32(rz_)
     return (lr, lg, lb, np.float32(t), nxf, nyf, nzf, np.float32(u), np.float32(v), ar, ag, ab,
-            np.float32(u1), np.float32(v1), level, d_f, d_x, d_y, d_z, d_cone)
+            np.float32(u1), np.float32(v1), level, d_f)
 
 
 @parallel_device_kernel
@@ -741,12 +752,13 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
     accumulators and BVH stack (a row owns its slice: race-free, deterministic); then, per
     thread (leading axis; a row is shaded by one thread), for the row's deferred environment
-    lookups (a mirror per sample, the background per pixel): float32 (T, BATCH_REC, N)
-    records (direction, cone, weight: envmap.BR_*, one column per lookup), int32 (T, N) their
-    pixel columns, float32 (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and
-    results, N >= W * (S + 1). Compiled without reference counting
-    (jit.parallel_device_kernel): numba would otherwise incref and decref, atomically, each
-    of the ~25 arrays every shaded fragment passes to _fragment.
+    lookups: float32 (T, BATCH_REC, N) records (envmap.BR_*, one column per lookup: the
+    mirror records of each sample in columns 0 .., the background's direction records, one
+    per pixel, from column W * S), int32 (T, N) their pixel columns, float32
+    (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1).
+    Compiled without reference counting (jit.parallel_device_kernel): numba would otherwise
+    incref and decref, atomically, each of the ~25 arrays every shaded fragment passes to
+    _fragment.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
@@ -781,7 +793,9 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
         thread = get_thread_id()
         rec = scratch[2][thread]
         rec_x = scratch[3][thread]
-        n_rec = 0
+        n_rec = 0  # mirror records: columns 0 .. n_rec - 1
+        bg0 = width * n_samples
+        n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
         row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
         for x in range(width):
             if want_shadow:
@@ -836,14 +850,11 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 w = np.float32(count) * inv_s
                 f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
                               row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
-                              extra_acc, env)
+                              extra_acc, env, rec, n_rec)
                 if f[3] < np.float32(0.0):
                     continue  # edge-on or degenerate: the samples see past it
                 if f[15] > np.float32(0.0):
-                    rec[BR_X, n_rec] = f[16]
-                    rec[BR_Y, n_rec] = f[17]
-                    rec[BR_Z, n_rec] = f[18]
-                    rec[BR_CONE, n_rec] = f[19]
+                    # _fragment wrote the mirror record's fields at column n_rec.
                     rec[BR_WEIGHT, n_rec] = w * f[15]
                     rec_x[n_rec] = x
                     n_rec += 1
@@ -871,13 +882,14 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
                 if bg_batch:
                     # Deferred like the mirror lookups: the batch adds rest times it.
-                    rec[BR_X, n_rec] = ddx_
-                    rec[BR_Y, n_rec] = ddy_
-                    rec[BR_Z, n_rec] = ddz_
-                    rec[BR_CONE, n_rec] = cone
-                    rec[BR_WEIGHT, n_rec] = rest
-                    rec_x[n_rec] = x
-                    n_rec += 1
+                    col = bg0 + n_bg
+                    rec[BR_X, col] = ddx_
+                    rec[BR_Y, col] = ddy_
+                    rec[BR_Z, col] = ddz_
+                    rec[BR_CONE, col] = cone
+                    rec[BR_WEIGHT, col] = rest
+                    rec_x[col] = x
+                    n_bg += 1
                     beauty[y, x, 0] = r
                     beauty[y, x, 1] = g
                     beauty[y, x, 2] = b
@@ -933,13 +945,17 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                     aov_npert[y, x, 0] = anx
                     aov_npert[y, x, 1] = any_
                     aov_npert[y, x, 2] = anz
-        if n_rec > 0:
-            # The row's mirror reflections and background, looked up together.
-            rgb = scratch[5][thread]
-            env_lookup_batch(env_data, env_info, rec, n_rec, scratch[4][thread], rgb)
-            for k in range(n_rec):
-                xk = rec_x[k]
-                wk = rec[BR_WEIGHT, k]
-                beauty[y, xk, 0] += wk * rgb[k, 0]
-                beauty[y, xk, 1] += wk * rgb[k, 1]
-                beauty[y, xk, 2] += wk * rgb[k, 2]
+        # The row's mirror reflections, then its background, each looked up together.
+        rgb = scratch[5][thread]
+        for mirror in (True, False):
+            lo = 0 if mirror else bg0
+            n_batch = n_rec if mirror else n_bg
+            if n_batch > 0:
+                env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror,
+                                 scratch[4][thread], rgb)
+                for k in range(n_batch):
+                    xk = rec_x[lo + k]
+                    wk = rec[BR_WEIGHT, lo + k]
+                    beauty[y, xk, 0] += wk * rgb[k, 0]
+                    beauty[y, xk, 1] += wk * rgb[k, 1]
+                    beauty[y, xk, 2] += wk * rgb[k, 2]
