@@ -153,3 +153,27 @@ def set_threads(n: int | None) -> int:
     if n is not None:
         numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
     return numba.get_num_threads()
+
+
+ROW_BLOCK = 8
+"""Rows per block of a parallel image loop that hands out blocks in spread_stride order."""
+
+
+@kernel
+def spread_stride(n):
+    """A stride s coprime with n near n / phi (the golden ratio), for a parallel loop over n
+    blocks that visits block ``(i * s) % n`` at iteration i: every block once, and any run
+    of consecutive iterations lands on blocks spread over all of 0..n-1 (a Weyl sequence).
+    numba's prange gives each thread a contiguous run, so in block order one thread got the
+    sky and the other the floor; in this order each gets a share of both."""
+    if n <= 2:
+        return 1
+    s = max(int(n * 0.6180339887498949), 1)
+    while True:
+        a = s
+        b = n
+        while b != 0:
+            a, b = b, a % b
+        if a == 1:
+            return s
+        s += 1

@@ -18,8 +18,8 @@ import math
 import numpy as np
 from numba import get_thread_id
 
-from texrender.jit import (device_kernel, inline_kernel, kernel, parallel_device_kernel,
-                           prange)
+from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel,
+                           parallel_device_kernel, prange, spread_stride)
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -782,180 +782,188 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     bg_r = params[T.P_BACKGROUND]
     bg_g = params[T.P_BACKGROUND + 1]
     bg_b = params[T.P_BACKGROUND + 2]
-    for y in prange(height):
-        # Per-row scratch for the shadow and extra AOVs.
-        acc = scratch[0][y]
-        n_acc = max(n_lights, 1)
-        shadow_acc = acc[0:n_acc]
-        test_acc = acc[n_acc:n_acc + 3]
-        extra_acc = acc[n_acc + 3:n_acc + 15]
-        stack = scratch[1][y]
-        thread = get_thread_id()
-        rec = scratch[2][thread]
-        rec_x = scratch[3][thread]
-        n_rec = 0  # mirror records: columns 0 .. n_rec - 1
-        bg0 = width * n_samples
-        n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
-        row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
-        for x in range(width):
-            if want_shadow:
-                shadow_acc[:] = 0.0
-                test_acc[:] = 0.0
-            if extra:
-                extra_acc[:] = 0.0
-            r = np.float32(0.0)
-            g = np.float32(0.0)
-            b = np.float32(0.0)
-            cov = np.float32(0.0)
-            depth = np.float32(np.inf)
-            anx = np.float32(0.0)
-            any_ = np.float32(0.0)
-            anz = np.float32(0.0)
-            au = np.float32(0.0)
-            av = np.float32(0.0)
-            aar = np.float32(0.0)
-            aag = np.float32(0.0)
-            aab = np.float32(0.0)
-            au1 = np.float32(0.0)
-            av1 = np.float32(0.0)
-            amip = np.float32(0.0)
-            for s in range(n_samples):
-                tri = ids[y, x, s]
-                if tri < 0:
-                    continue
-                first = True
-                for q in range(s):
-                    if ids[y, x, q] == tri:
-                        first = False
-                        break
-                if not first:
-                    continue
-                count = 1
-                cx = offsets[s, 0]
-                cy = offsets[s, 1]
-                for q in range(s + 1, n_samples):
-                    if ids[y, x, q] == tri:
-                        count += 1
-                        cx += offsets[q, 0]
-                        cy += offsets[q, 1]
-                # Shade where the triangle's samples are: the pixel centre when it covers them
-                # all, else their centroid (inside the triangle: a convex combination of points
-                # in it). So the sample pattern does not shift texture lookups in the interior.
-                if count == n_samples:
-                    cx = 0.5
-                    cy = 0.5
+    # Rows go to threads in blocks of ROW_BLOCK, the blocks in a spread order: prange hands
+    # each thread a contiguous share of the iterations, and contiguous rows made the thread
+    # with the floor do most of the work while the one with the sky waited (example scene:
+    # 1.2x on two threads). Rows are independent, so the image does not depend on the order.
+    n_blocks = (height + ROW_BLOCK - 1) // ROW_BLOCK
+    stride = spread_stride(n_blocks)
+    for i_block in prange(n_blocks):
+        block = (i_block * stride) % n_blocks
+        for y in range(block * ROW_BLOCK, min(height, (block + 1) * ROW_BLOCK)):
+            # Per-row scratch for the shadow and extra AOVs.
+            acc = scratch[0][y]
+            n_acc = max(n_lights, 1)
+            shadow_acc = acc[0:n_acc]
+            test_acc = acc[n_acc:n_acc + 3]
+            extra_acc = acc[n_acc + 3:n_acc + 15]
+            stack = scratch[1][y]
+            thread = get_thread_id()
+            rec = scratch[2][thread]
+            rec_x = scratch[3][thread]
+            n_rec = 0  # mirror records: columns 0 .. n_rec - 1
+            bg0 = width * n_samples
+            n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
+            row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
+            for x in range(width):
+                if want_shadow:
+                    shadow_acc[:] = 0.0
+                    test_acc[:] = 0.0
+                if extra:
+                    extra_acc[:] = 0.0
+                r = np.float32(0.0)
+                g = np.float32(0.0)
+                b = np.float32(0.0)
+                cov = np.float32(0.0)
+                depth = np.float32(np.inf)
+                anx = np.float32(0.0)
+                any_ = np.float32(0.0)
+                anz = np.float32(0.0)
+                au = np.float32(0.0)
+                av = np.float32(0.0)
+                aar = np.float32(0.0)
+                aag = np.float32(0.0)
+                aab = np.float32(0.0)
+                au1 = np.float32(0.0)
+                av1 = np.float32(0.0)
+                amip = np.float32(0.0)
+                for s in range(n_samples):
+                    tri = ids[y, x, s]
+                    if tri < 0:
+                        continue
+                    first = True
+                    for q in range(s):
+                        if ids[y, x, q] == tri:
+                            first = False
+                            break
+                    if not first:
+                        continue
+                    count = 1
+                    cx = offsets[s, 0]
+                    cy = offsets[s, 1]
+                    for q in range(s + 1, n_samples):
+                        if ids[y, x, q] == tri:
+                            count += 1
+                            cx += offsets[q, 0]
+                            cy += offsets[q, 1]
+                    # Shade where the triangle's samples are: the pixel centre when it covers them
+                    # all, else their centroid (inside the triangle: a convex combination of points
+                    # in it). So the sample pattern does not shift texture lookups in the interior.
+                    if count == n_samples:
+                        cx = 0.5
+                        cy = 0.5
+                    else:
+                        cx /= count
+                        cy /= count
+                    w = np.float32(count) * inv_s
+                    f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
+                                  row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
+                                  extra_acc, env, rec, n_rec)
+                    if f[3] < np.float32(0.0):
+                        continue  # edge-on or degenerate: the samples see past it
+                    if f[15] > np.float32(0.0):
+                        # _fragment wrote the mirror record's fields at column n_rec.
+                        rec[BR_WEIGHT, n_rec] = w * f[15]
+                        rec_x[n_rec] = x
+                        n_rec += 1
+                    r += w * f[0]
+                    g += w * f[1]
+                    b += w * f[2]
+                    cov += w
+                    depth = min(depth, f[3])
+                    anx += w * f[4]
+                    any_ += w * f[5]
+                    anz += w * f[6]
+                    au += w * f[7]
+                    av += w * f[8]
+                    aar += w * f[9]
+                    aag += w * f[10]
+                    aab += w * f[11]
+                    au1 += w * f[12]
+                    av1 += w * f[13]
+                    amip += w * f[14]
+                rest = np.float32(1.0) - cov
+                if env_bg and rest > np.float32(0.0):
+                    # The environment seen through the pixel centre, filtered over the pixel.
+                    ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
+                    dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
+                    cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
+                    if bg_batch:
+                        # Deferred like the mirror lookups: the batch adds rest times it.
+                        col = bg0 + n_bg
+                        rec[BR_X, col] = ddx_
+                        rec[BR_Y, col] = ddy_
+                        rec[BR_Z, col] = ddz_
+                        rec[BR_CONE, col] = cone
+                        rec[BR_WEIGHT, col] = rest
+                        rec_x[col] = x
+                        n_bg += 1
+                        beauty[y, x, 0] = r
+                        beauty[y, x, 1] = g
+                        beauty[y, x, 2] = b
+                    else:
+                        er_, eg_, eb_ = env_lookup(env_data, env_info, np.float32(ddx_),
+                                                   np.float32(ddy_), np.float32(ddz_),
+                                                   np.float32(cone))
+                        beauty[y, x, 0] = r + rest * er_
+                        beauty[y, x, 1] = g + rest * eg_
+                        beauty[y, x, 2] = b + rest * eb_
                 else:
-                    cx /= count
-                    cy /= count
-                w = np.float32(count) * inv_s
-                f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
-                              row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
-                              extra_acc, env, rec, n_rec)
-                if f[3] < np.float32(0.0):
-                    continue  # edge-on or degenerate: the samples see past it
-                if f[15] > np.float32(0.0):
-                    # _fragment wrote the mirror record's fields at column n_rec.
-                    rec[BR_WEIGHT, n_rec] = w * f[15]
-                    rec_x[n_rec] = x
-                    n_rec += 1
-                r += w * f[0]
-                g += w * f[1]
-                b += w * f[2]
-                cov += w
-                depth = min(depth, f[3])
-                anx += w * f[4]
-                any_ += w * f[5]
-                anz += w * f[6]
-                au += w * f[7]
-                av += w * f[8]
-                aar += w * f[9]
-                aag += w * f[10]
-                aab += w * f[11]
-                au1 += w * f[12]
-                av1 += w * f[13]
-                amip += w * f[14]
-            rest = np.float32(1.0) - cov
-            if env_bg and rest > np.float32(0.0):
-                # The environment seen through the pixel centre, filtered over the pixel.
-                ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
-                dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
-                cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
-                if bg_batch:
-                    # Deferred like the mirror lookups: the batch adds rest times it.
-                    col = bg0 + n_bg
-                    rec[BR_X, col] = ddx_
-                    rec[BR_Y, col] = ddy_
-                    rec[BR_Z, col] = ddz_
-                    rec[BR_CONE, col] = cone
-                    rec[BR_WEIGHT, col] = rest
-                    rec_x[col] = x
-                    n_bg += 1
-                    beauty[y, x, 0] = r
-                    beauty[y, x, 1] = g
-                    beauty[y, x, 2] = b
-                else:
-                    er_, eg_, eb_ = env_lookup(env_data, env_info, np.float32(ddx_),
-                                               np.float32(ddy_), np.float32(ddz_),
-                                               np.float32(cone))
-                    beauty[y, x, 0] = r + rest * er_
-                    beauty[y, x, 1] = g + rest * eg_
-                    beauty[y, x, 2] = b + rest * eb_
-            else:
-                beauty[y, x, 0] = r + rest * bg_r
-                beauty[y, x, 1] = g + rest * bg_g
-                beauty[y, x, 2] = b + rest * bg_b
-            alpha[y, x] = cov
-            if want_depth:
-                aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
-            if want_normal:
-                aov_normal[y, x, 0] = anx
-                aov_normal[y, x, 1] = any_
-                aov_normal[y, x, 2] = anz
-            if want_uv:
-                aov_uv[y, x, 0] = au
-                aov_uv[y, x, 1] = av
-            if want_albedo:
-                aov_albedo[y, x, 0] = aar
-                aov_albedo[y, x, 1] = aag
-                aov_albedo[y, x, 2] = aab
-            if want_uv1:
-                aov_uv1[y, x, 0] = au1
-                aov_uv1[y, x, 1] = av1
-            if want_mip:
-                aov_mip[y, x] = amip
-            if want_shadow and aov_shadow.shape[0] > 0:
-                for i in range(n_lights):
-                    aov_shadow[y, x, i] = shadow_acc[i]
-            if want_test:
-                for c in range(3):
-                    aov_test[y, x, c] = test_acc[c]
-            if extra:
-                if aov_ngeom.shape[0] > 0:
+                    beauty[y, x, 0] = r + rest * bg_r
+                    beauty[y, x, 1] = g + rest * bg_g
+                    beauty[y, x, 2] = b + rest * bg_b
+                alpha[y, x] = cov
+                if want_depth:
+                    aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
+                if want_normal:
+                    aov_normal[y, x, 0] = anx
+                    aov_normal[y, x, 1] = any_
+                    aov_normal[y, x, 2] = anz
+                if want_uv:
+                    aov_uv[y, x, 0] = au
+                    aov_uv[y, x, 1] = av
+                if want_albedo:
+                    aov_albedo[y, x, 0] = aar
+                    aov_albedo[y, x, 1] = aag
+                    aov_albedo[y, x, 2] = aab
+                if want_uv1:
+                    aov_uv1[y, x, 0] = au1
+                    aov_uv1[y, x, 1] = av1
+                if want_mip:
+                    aov_mip[y, x] = amip
+                if want_shadow and aov_shadow.shape[0] > 0:
+                    for i in range(n_lights):
+                        aov_shadow[y, x, i] = shadow_acc[i]
+                if want_test:
                     for c in range(3):
-                        aov_ngeom[y, x, c] = extra_acc[c]
-                if aov_tangent.shape[0] > 0:
-                    for c in range(3):
-                        aov_tangent[y, x, c] = extra_acc[3 + c]
-                if aov_height.shape[0] > 0:
-                    aov_height[y, x] = extra_acc[6]
-                if aov_refl.shape[0] > 0:
-                    for c in range(3):
-                        aov_refl[y, x, c] = extra_acc[8 + c]
-                if aov_npert.shape[0] > 0:
-                    aov_npert[y, x, 0] = anx
-                    aov_npert[y, x, 1] = any_
-                    aov_npert[y, x, 2] = anz
-        # The row's mirror reflections, then its background, each looked up together.
-        rgb = scratch[5][thread]
-        for mirror in (True, False):
-            lo = 0 if mirror else bg0
-            n_batch = n_rec if mirror else n_bg
-            if n_batch > 0:
-                env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror,
-                                 scratch[4][thread], rgb)
-                for k in range(n_batch):
-                    xk = rec_x[lo + k]
-                    wk = rec[BR_WEIGHT, lo + k]
-                    beauty[y, xk, 0] += wk * rgb[k, 0]
-                    beauty[y, xk, 1] += wk * rgb[k, 1]
-                    beauty[y, xk, 2] += wk * rgb[k, 2]
+                        aov_test[y, x, c] = test_acc[c]
+                if extra:
+                    if aov_ngeom.shape[0] > 0:
+                        for c in range(3):
+                            aov_ngeom[y, x, c] = extra_acc[c]
+                    if aov_tangent.shape[0] > 0:
+                        for c in range(3):
+                            aov_tangent[y, x, c] = extra_acc[3 + c]
+                    if aov_height.shape[0] > 0:
+                        aov_height[y, x] = extra_acc[6]
+                    if aov_refl.shape[0] > 0:
+                        for c in range(3):
+                            aov_refl[y, x, c] = extra_acc[8 + c]
+                    if aov_npert.shape[0] > 0:
+                        aov_npert[y, x, 0] = anx
+                        aov_npert[y, x, 1] = any_
+                        aov_npert[y, x, 2] = anz
+            # The row's mirror reflections, then its background, each looked up together.
+            rgb = scratch[5][thread]
+            for mirror in (True, False):
+                lo = 0 if mirror else bg0
+                n_batch = n_rec if mirror else n_bg
+                if n_batch > 0:
+                    env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror,
+                                     scratch[4][thread], rgb)
+                    for k in range(n_batch):
+                        xk = rec_x[lo + k]
+                        wk = rec[BR_WEIGHT, lo + k]
+                        beauty[y, xk, 0] += wk * rgb[k, 0]
+                        beauty[y, xk, 1] += wk * rgb[k, 1]
+                        beauty[y, xk, 2] += wk * rgb[k, 2]
