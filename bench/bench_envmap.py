@@ -89,10 +89,11 @@ def _lookup_kernel(env_data, env_info, dirs, cones, out):
 
 
 @parallel_kernel
-def _batch_kernel(env_data, env_info, rec, work, out):
+def _batch_kernel(env_data, env_info, rec, rays, work, out):
     """Row by row through env_lookup_batch, as the shading kernel defers mirror lookups."""
     for y in prange(rec.shape[0]):
-        em.env_lookup_batch(env_data, env_info, rec[y], 0, rec.shape[2], False, work[y], out[y])
+        em.env_lookup_batch(env_data, env_info, rec[y], 0, rec.shape[2], False, rays,
+                            work[y], out[y])
 
 
 @parallel_kernel
@@ -144,9 +145,10 @@ def run(map_path: Path, matcap: Path, repeat: int) -> dict:
     rec[:, em.BR_X:em.BR_Z + 1] = dirs.transpose(0, 2, 1)
     rec[:, em.BR_CONE] = cones
     work = np.empty((dirs.shape[0], em.BATCH_WORK, dirs.shape[1]), dtype=np.float32)
+    no_rays = np.zeros((6, 3))  # direction records do not use the camera
     cases = {
         "latlong": lambda: _lookup_kernel(env.data, env.info, dirs, cones, out),
-        "latlong_batched": lambda: _batch_kernel(env.data, env.info, rec, work, out),
+        "latlong_batched": lambda: _batch_kernel(env.data, env.info, rec, no_rays, work, out),
         "latlong_rough0.3": lambda: _rough_kernel(env.data, env.info, dirs, cones,
                                                   np.float32(0.3), out),
         "sphere": lambda: _lookup_kernel(sphere.data, sphere.info, dirs, cones, out),

@@ -787,7 +787,7 @@ def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
     chunk = 777  # several chunks, the last one partial
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)
-    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, False,
+    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, False, np.zeros((6, 3)),
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
     assert np.array_equal(out, ref)
     assert np.isfinite(out).all()
@@ -795,43 +795,60 @@ def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
     assert np.array_equal(out[4], mean) and np.array_equal(out[6], mean)
 
 
+# A perspective camera's ray table (texrender.camera: rows 3, 4, 5 are the direction at
+# pixel (0, 0) and its change per pixel right and down): 640x360, 50 degrees wide, looking
+# along -z and a little down.
+RAYS = np.zeros((6, 3))
+RAYS[3] = [-0.466, 0.262 - 0.1, -1.0]
+RAYS[4] = [0.932 / 640, 0.0, 0.0]
+RAYS[5] = [0.0, -0.524 / 360, 0.0]
+
+
 def _mirror_records(rng, n):
-    """Mirror records: unit n and v in the same hemisphere, changes of a pixel's size."""
+    """Mirror records: unit normals facing the camera, changes of a pixel's size, image
+    positions inside the 640x360 frame of RAYS."""
+    sx = rng.uniform(0, 640, n)
+    sy = rng.uniform(0, 360, n)
+    d = RAYS[3] + sx[:, None] * RAYS[4] + sy[:, None] * RAYS[5]
     nrm = rng.normal(size=(n, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    v = rng.normal(size=(n, 3))
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    v *= np.sign(np.sum(nrm * v, axis=1))[:, None]
+    nrm *= -np.sign(np.sum(nrm * d, axis=1))[:, None]
     rec = np.zeros((em.BATCH_REC, n), F32)
     rec[em.BR_X:em.BR_Z + 1] = nrm.T
-    rec[em.BR_V:em.BR_V + 3] = v.T
-    for field in (em.BR_DN_X, em.BR_DN_Y, em.BR_DV_X, em.BR_DV_Y):
+    rec[em.BR_SX] = sx
+    rec[em.BR_SY] = sy
+    for field in (em.BR_DN_X, em.BR_DN_Y):
         rec[field:field + 3] = (rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-5, -1, (n, 1))).T
     return rec
 
 
 def test_mirror_cone_is_the_reflection_and_its_differential():
-    """mirror_cone against the formulas in float64: r = 2(n.v)n - v, and the cone the larger
-    |dr| of dr = 2((dn.v + n.dv) n + (n.v) dn) - dv (Igehy 1999) one pixel right and down; a
-    zero normal reflects nothing (r = v)."""
+    """mirror_view and mirror_cone against the formulas in float64: v = -d / |d| for the
+    ray direction d at the record's image position, r = 2(n.v)n - v, and the cone the larger
+    |dr| of dr = 2((dn.v + n.dv) n + (n.v) dn) - dv (Igehy 1999) one pixel right and down,
+    dv = -(d' - (v.d') v) / |d|; a zero normal reflects nothing (r = v)."""
     rng = np.random.default_rng(5)
     rec = _mirror_records(rng, 2000)
     rec[em.BR_X:em.BR_Z + 1, 0] = 0.0
     got = np.zeros((rec.shape[1], 4), F32)
-    em.mirror_cone_many(rec, got)
+    em.mirror_cone_many(rec, RAYS, got)
     r64 = rec.astype(np.float64)
-    n, v = r64[em.BR_X:em.BR_Z + 1].T, r64[em.BR_V:em.BR_V + 3].T
+    n = r64[em.BR_X:em.BR_Z + 1].T
+    d = RAYS[3] + r64[em.BR_SX][:, None] * RAYS[4] + r64[em.BR_SY][:, None] * RAYS[5]
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    v = -d / length
     ndv = np.sum(n * v, axis=1, keepdims=True)
     r = 2.0 * ndv * n - v
     r[0] = v[0]
 
-    def dr(dn_field, dv_field):
-        dn, dv = r64[dn_field:dn_field + 3].T, r64[dv_field:dv_field + 3].T
+    def dr(dn_field, d_change):
+        dn = r64[dn_field:dn_field + 3].T
+        dv = -(d_change - np.sum(v * d_change, axis=1, keepdims=True) * v) / length
         k = np.sum(dn * v, axis=1, keepdims=True) + np.sum(n * dv, axis=1, keepdims=True)
         return np.linalg.norm(2.0 * (k * n + ndv * dn) - dv, axis=1)
 
-    cone = np.maximum(dr(em.BR_DN_X, em.BR_DV_X), dr(em.BR_DN_Y, em.BR_DV_Y))
-    np.testing.assert_allclose(got[:, :3], r, atol=1e-6)
+    cone = np.maximum(dr(em.BR_DN_X, RAYS[4]), dr(em.BR_DN_Y, RAYS[5]))
+    np.testing.assert_allclose(got[:, :3], r, atol=2e-6)
     np.testing.assert_allclose(got[1:, 3], cone[1:], rtol=1e-4, atol=1e-9)
 
 
@@ -842,11 +859,11 @@ def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(courtyard):
     n = 3000
     rec = _mirror_records(rng, n)
     rc = np.zeros((n, 4), F32)
-    em.mirror_cone_many(rec, rc)
+    em.mirror_cone_many(rec, RAYS, rc)
     ref = lookup(courtyard, rc[:, :3], rc[:, 3].copy())
     chunk = 640
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)
-    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, True,
+    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, True, RAYS,
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
     assert np.array_equal(out, ref)

@@ -520,14 +520,31 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
 # compute on unset fields, and garbage that happens to be subnormal costs a microcode assist
 # per lane (measured: background lookups went from 10 to 30 ns on one thread).
 BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)  # BR_CONE: direction records only
-BR_V = 5      # 3: v, the unit vector towards the eye (mirror records, as all below)
-BR_DN_X = 8   # 3: the change of n one pixel right
-BR_DN_Y = 11  # 3: ... one pixel down
-BR_DV_X = 14  # 3: the change of v one pixel right
-BR_DV_Y = 17  # 3: ... one pixel down
-BATCH_REC = 20
+BR_SX = 5     # the sample's image position x (mirror records, as all below): with the
+BR_SY = 6     # camera's ray table it gives v and its changes (mirror_view)
+BR_DN_X = 7   # 3: the change of n one pixel right
+BR_DN_Y = 10  # 3: ... one pixel down
+BATCH_REC = 13
 BW_U, BW_V, BW_F, BW_OK = range(4)
 BATCH_WORK = 4
+
+
+@kernel
+def mirror_view(d0x, d0y, d0z, ax, ay, az, bx, by, bz, sx, sy):
+    """(v, dv/dx, dv/dy) (9 floats) at image position (sx, sy) of a camera whose ray
+    direction is d = d0 + sx a + sy b (the ray table's rows 3, 4, 5): v = -d / |d| and
+    dv = -(d' - (v.d') v) / |d| for d' = a or b."""
+    dx = d0x + sx * ax + sy * bx
+    dy = d0y + sx * ay + sy * by
+    dz = d0z + sx * az + sy * bz
+    inv = _ONE / math.sqrt(max(dx * dx + dy * dy + dz * dz, _TINY))
+    vx = -dx * inv
+    vy = -dy * inv
+    vz = -dz * inv
+    ca = vx * ax + vy * ay + vz * az
+    cb = vx * bx + vy * by + vz * bz
+    return (vx, vy, vz, (ca * vx - ax) * inv, (ca * vy - ay) * inv, (ca * vz - az) * inv,
+            (cb * vx - bx) * inv, (cb * vy - by) * inv, (cb * vz - bz) * inv)
 
 
 @kernel
@@ -544,12 +561,14 @@ def mirror_cone(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dnx_y, dny_y, dnz_y
 
 
 @device_kernel
-def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, work, out):
+def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
     from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n) in a lat-long environment (``info``
     kind KIND_LATLONG: lat-long and cube maps). Direction records (``mirror`` False) give
     ``env_lookup(rec[BR_X:BR_Z + 1, k], rec[BR_CONE, k])``; mirror records the lookup of
-    mirror_cone's reflection and cone from their n, v, dn and dv fields.
+    mirror_cone's reflection and cone from their n and dn and mirror_view's v and dv at
+    their image position, for the camera ray table ``rays`` (float64 (6, 3), see
+    texrender.camera; unused for direction records).
 
     The shading kernel collects a row's mirror reflections (and background) and looks them
     up here, after the row: the reflection, its cone and the direction-to-(u, v) maths
@@ -570,29 +589,27 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, work, out):
     ry = rec[BR_Y, lo:lo + n]
     rz = rec[BR_Z, lo:lo + n]
     rc = rec[BR_CONE, lo:lo + n]
-    vx = rec[BR_V, lo:lo + n]
-    vy = rec[BR_V + 1, lo:lo + n]
-    vz = rec[BR_V + 2, lo:lo + n]
+    sx = rec[BR_SX, lo:lo + n]
+    sy = rec[BR_SY, lo:lo + n]
     ax = rec[BR_DN_X, lo:lo + n]
     ay = rec[BR_DN_X + 1, lo:lo + n]
     az = rec[BR_DN_X + 2, lo:lo + n]
     bx = rec[BR_DN_Y, lo:lo + n]
     by = rec[BR_DN_Y + 1, lo:lo + n]
     bz = rec[BR_DN_Y + 2, lo:lo + n]
-    cx = rec[BR_DV_X, lo:lo + n]
-    cy = rec[BR_DV_X + 1, lo:lo + n]
-    cz = rec[BR_DV_X + 2, lo:lo + n]
-    ex = rec[BR_DV_Y, lo:lo + n]
-    ey = rec[BR_DV_Y + 1, lo:lo + n]
-    ez = rec[BR_DV_Y + 2, lo:lo + n]
+    # The ray table's direction rows as float32 scalars, read once.
+    d0x, d0y, d0z = np.float32(rays[3, 0]), np.float32(rays[3, 1]), np.float32(rays[3, 2])
+    d1x, d1y, d1z = np.float32(rays[4, 0]), np.float32(rays[4, 1]), np.float32(rays[4, 2])
+    d2x, d2y, d2z = np.float32(rays[5, 0]), np.float32(rays[5, 1]), np.float32(rays[5, 2])
     h0 = env_info[1, EL_HEIGHT]
     w0 = env_info[1, EL_WIDTH]
     scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
     if mirror:
         for k in range(n):
-            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx[k], vy[k], vz[k], ax[k],
-                                           ay[k], az[k], bx[k], by[k], bz[k], cx[k], cy[k],
-                                           cz[k], ex[k], ey[k], ez[k])
+            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
+                                                             d2y, d2z, sx[k], sy[k])
+            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
+                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
             ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
             a, b = _latlong_coords(x, y, z)
             wu[k] = a
@@ -639,26 +656,31 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, work, out):
 # ---------------------------------------------------------------- batch kernels
 
 @parallel_kernel
-def env_lookup_batch_many(env_data, env_info, rec, mirror, work, out, chunk):
+def env_lookup_batch_many(env_data, env_info, rec, mirror, rays, work, out, chunk):
     """env_lookup_batch over ``rec`` (BATCH_REC, n), direction or ``mirror`` records, in chunks
     of ``chunk`` records (work: (chunks, BATCH_WORK, chunk)), for tests and benchmarks."""
     n = rec.shape[1]
     for c in prange(work.shape[0]):
         lo = c * chunk
         hi = min(lo + chunk, n)
-        env_lookup_batch(env_data, env_info, rec, lo, hi - lo, mirror, work[c], out[lo:hi])
+        env_lookup_batch(env_data, env_info, rec, lo, hi - lo, mirror, rays, work[c],
+                         out[lo:hi])
 
 
 @parallel_kernel
-def mirror_cone_many(rec, out):
-    """``out[k] = mirror_cone(...)`` (rx, ry, rz, cone) of mirror record k, for tests."""
+def mirror_cone_many(rec, rays, out):
+    """``out[k]`` = (rx, ry, rz, cone) of mirror record k: mirror_cone of its n and dn with
+    mirror_view's v and dv at its image position, for tests."""
+    d0x, d0y, d0z = np.float32(rays[3, 0]), np.float32(rays[3, 1]), np.float32(rays[3, 2])
+    d1x, d1y, d1z = np.float32(rays[4, 0]), np.float32(rays[4, 1]), np.float32(rays[4, 2])
+    d2x, d2y, d2z = np.float32(rays[5, 0]), np.float32(rays[5, 1]), np.float32(rays[5, 2])
     for k in prange(rec.shape[1]):
-        r = mirror_cone(rec[BR_X, k], rec[BR_Y, k], rec[BR_Z, k], rec[BR_V, k],
-                        rec[BR_V + 1, k], rec[BR_V + 2, k], rec[BR_DN_X, k],
-                        rec[BR_DN_X + 1, k], rec[BR_DN_X + 2, k], rec[BR_DN_Y, k],
-                        rec[BR_DN_Y + 1, k], rec[BR_DN_Y + 2, k], rec[BR_DV_X, k],
-                        rec[BR_DV_X + 1, k], rec[BR_DV_X + 2, k], rec[BR_DV_Y, k],
-                        rec[BR_DV_Y + 1, k], rec[BR_DV_Y + 2, k])
+        v = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, rec[BR_SX, k],
+                        rec[BR_SY, k])
+        r = mirror_cone(rec[BR_X, k], rec[BR_Y, k], rec[BR_Z, k], v[0], v[1], v[2],
+                        rec[BR_DN_X, k], rec[BR_DN_X + 1, k], rec[BR_DN_X + 2, k],
+                        rec[BR_DN_Y, k], rec[BR_DN_Y + 1, k], rec[BR_DN_Y + 2, k], v[3], v[4],
+                        v[5], v[6], v[7], v[8])
         for c in range(4):
             out[k, c] = r[c]
 

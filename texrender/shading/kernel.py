@@ -23,8 +23,8 @@ from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel,
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_DV_X, BR_DV_Y,
-                                      BR_V, BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
+from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_SX, BR_SY,
+                                      BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
                                       KIND_LATLONG, box_project, env_lookup,
                                       env_lookup_batch, env_lookup_roughness, mirror_cone,
                                       reflect, sh_irradiance)
@@ -657,37 +657,38 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                                  np.float32(db2dx), side)
             dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
                                                  np.float32(db2dy), side)
-            # dv = -(d' - (v.d') v) / |d| for the ray direction's change d' (v = -d / |d|).
             vxf = np.float32(vx)
             vyf = np.float32(vy)
             vzf = np.float32(vz)
-            inv_len = np.float32(1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300))
-            r4x = np.float32(rays[4, 0])
-            r4y = np.float32(rays[4, 1])
-            r4z = np.float32(rays[4, 2])
-            r5x = np.float32(rays[5, 0])
-            r5y = np.float32(rays[5, 1])
-            r5z = np.float32(rays[5, 2])
-            c4 = vxf * r4x + vyf * r4y + vzf * r4z
-            c5 = vxf * r5x + vyf * r5y + vzf * r5z
-            dvx_x = (c4 * vxf - r4x) * inv_len
-            dvy_x = (c4 * vyf - r4y) * inv_len
-            dvz_x = (c4 * vzf - r4z) * inv_len
-            dvx_y = (c5 * vxf - r5x) * inv_len
-            dvy_y = (c5 * vyf - r5y) * inv_len
-            dvz_y = (c5 * vzf - r5z) * inv_len
             rough = mat_f[m, T.MAT_ROUGHNESS]
             # A mirror lookup in lat-long levels without a box is deferred to the end of the
-            # row: the record carries n, v and their changes, env_lookup_batch computes the
-            # reflection, its cone and the lookup, and the caller adds f times its colour.
-            # Off the per-pixel dependency chain this saves ~10 ns per reflective pixel.
+            # row: the record carries n, its changes and the image position, env_lookup_batch
+            # computes v (mirror_view), the reflection, its cone and the lookup, and the
+            # caller adds f times its colour. Off the per-pixel dependency chain and in
+            # vectorised form (docs/environment-maps.md).
             defer = (not (rough > 0.0) and env_info[0, EI_KIND] == KIND_LATLONG
                      and env_p[T.E_BOX] == 0.0)
             cr = cg = cb = np.float32(0.0)
             if not defer:
+                # dv = -(d' - (v.d') v) / |d| for the ray direction's change d'
+                # (v = -d / |d|): mirror_view's formula, from the float64 v.
+                inv_len = np.float32(1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300))
+                r4x = np.float32(rays[4, 0])
+                r4y = np.float32(rays[4, 1])
+                r4z = np.float32(rays[4, 2])
+                r5x = np.float32(rays[5, 0])
+                r5y = np.float32(rays[5, 1])
+                r5z = np.float32(rays[5, 2])
+                c4 = vxf * r4x + vyf * r4y + vzf * r4z
+                c5 = vxf * r5x + vyf * r5y + vzf * r5z
                 qrx, qry, qrz, cone = mirror_cone(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
-                                                  dnz_x, dnx_y, dny_y, dnz_y, dvx_x, dvy_x,
-                                                  dvz_x, dvx_y, dvy_y, dvz_y)
+                                                  dnz_x, dnx_y, dny_y, dnz_y,
+                                                  (c4 * vxf - r4x) * inv_len,
+                                                  (c4 * vyf - r4y) * inv_len,
+                                                  (c4 * vzf - r4z) * inv_len,
+                                                  (c5 * vxf - r5x) * inv_len,
+                                                  (c5 * vyf - r5y) * inv_len,
+                                                  (c5 * vzf - r5z) * inv_len)
                 if env_p[T.E_BOX] != 0.0:
                     qrx, qry, qrz, cs = box_project(np.float32(px), np.float32(py),
                                                     np.float32(pz), qrx, qry, qrz,
@@ -714,21 +715,14 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                 rec[BR_X, col] = nxf
                 rec[BR_Y, col] = nyf
                 rec[BR_Z, col] = nzf
-                rec[BR_V, col] = vxf
-                rec[BR_V + 1, col] = vyf
-                rec[BR_V + 2, col] = vzf
+                rec[BR_SX, col] = np.float32(sx)
+                rec[BR_SY, col] = np.float32(sy)
                 rec[BR_DN_X, col] = dnx_x
                 rec[BR_DN_X + 1, col] = dny_x
                 rec[BR_DN_X + 2, col] = dnz_x
                 rec[BR_DN_Y, col] = dnx_y
                 rec[BR_DN_Y + 1, col] = dny_y
                 rec[BR_DN_Y + 2, col] = dnz_y
-                rec[BR_DV_X, col] = dvx_x
-                rec[BR_DV_X + 1, col] = dvy_x
-                rec[BR_DV_X + 2, col] = dvz_x
-                rec[BR_DV_Y, col] = dvx_y
-                rec[BR_DV_Y + 1, col] = dvy_y
-                rec[BR_DV_Y + 2, col] = dvz_y
     if extra:
         extra_acc[8] += w * np.float32(rx_)
         extra_acc[9] += w * np.float32(ry_)
@@ -959,7 +953,7 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 lo = 0 if mirror else bg0
                 n_batch = n_rec if mirror else n_bg
                 if n_batch > 0:
-                    env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror,
+                    env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror, rays,
                                      scratch[4][thread], rgb)
                     for k in range(n_batch):
                         xk = rec_x[lo + k]
