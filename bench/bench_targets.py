@@ -5,9 +5,11 @@
 
 Each figure is a pass time from ``RenderResult.stats`` (median, and best, of ``--repeats``
 renders in one process after a warm-up render, renders of the compared variants interleaved so
-that a noisy neighbour hits both alike). Per-pixel costs are the difference between two variants of the same
-scene divided by the pixels the feature touches. Shared 2-core VMs are noisy (+-15 %): compare
-figures from one run.
+that a noisy neighbour hits both alike). Per-pixel costs are the difference between two variants
+of the same scene divided by the pixels the feature touches: the median of the differences of
+each round's back-to-back renders (robust to load that changes during the run), and as best
+the difference of the two minimums. Shared 2-core VMs are noisy (+-15 %): compare figures
+from one run.
 """
 
 from __future__ import annotations
@@ -73,6 +75,15 @@ def interleaved(scenes: dict, repeats: int) -> dict:
 
 def est(values) -> float:
     return _EST[0](list(values))
+
+
+def added(with_, without, key):
+    """What the first variant adds to pass ``key`` (ms): the median over rounds of the
+    difference of that round's two renders, or, on the replay, the difference of the minimums."""
+    if _EST[0] is statistics.median:
+        return statistics.median(a["passes"].get(key, 0.0) - b["passes"].get(key, 0.0)
+                                 for a, b in zip(with_, without)) * 1e3
+    return med(with_, key) - med(without, key)
 
 
 def med(stats_list, key):
@@ -188,7 +199,7 @@ def shadows(repeats):
     info("PCF block bounds (shadow_tiles), stats shadow_tile_bounds, within the shadow pass",
          est(s["shadow_tile_bounds"][name] for s in st["pcf"]) * 1e3, "ms")
     px = covered(pcf)
-    extra = (med(st["pcf"], "shade") - med(st["none"], "shade")) * 1e6 / px
+    extra = added(st["pcf"], st["none"], "shade") * 1e6 / px
     row(f"5x5 PCF, added shading time per covered pixel ({px} px)", extra, "ns", 15)
 
 
@@ -205,7 +216,7 @@ def envmap(repeats):
     with_env, without = mirror(True), mirror(False)
     st = interleaved({"env": with_env, "plain": without}, repeats)
     px = differing_pixels(with_env, without)
-    extra = (med(st["env"], "shade") - med(st["plain"], "shade")) * 1e6 / max(px, 1)
+    extra = added(st["env"], st["plain"], "shade") * 1e6 / max(px, 1)
     row(f"mirror reflection, added shading time per reflective pixel ({px} px)", extra, "ns",
         15)
 
@@ -278,7 +289,9 @@ def write_doc(path: Path, args) -> None:
              "in one process with a warm cache. *median* is the typical figure, *best* the "
              "minimum over the same renders: the figure least disturbed by the other tenants "
              "of a shared VM, whose timings swing by +-15 % and, on busy days, by +-50 %. "
-             "The status goes by the median.",
+             "A per-pixel cost is a difference of two variants: its median is the median of "
+             "each round's difference of back-to-back renders, its best the difference of "
+             "the minimums. The status goes by the median.",
              "", "| issue / setting | figure | median | best | target | |",
              "|---|---|---|---|---|---|"]
     for sec, name, value, unit, target, ok, best in ROWS:

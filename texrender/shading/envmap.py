@@ -26,6 +26,8 @@ Device functions (float32 in and out):
 ``reflect(nx, ny, nz, vx, vy, vz)``                         mirror direction
 ``reflect_derivative(n, v, dn, dv)`` (12 floats)            dr, for the cone width
 ``box_project(px, py, pz, rx, ry, rz, lo, hi, centre)``     parallax-corrected direction
+``mirror_view``, ``mirror_cone``                            v and its changes at an image
+                                                            position; r and the cone width
 ``atan2_approx``, ``latlong_uv``, ``sphere_map_st``         the index maths
 ==========================================================  ==================================
 
