@@ -532,6 +532,15 @@ BATCH_WORK = 4
 
 
 @kernel
+def ray_directions(rays):
+    """The camera ray table's direction rows (3: at pixel (0, 0); 4, 5: its change one pixel
+    right and down, see texrender.camera) as 9 float32, mirror_view's first arguments."""
+    return (np.float32(rays[3, 0]), np.float32(rays[3, 1]), np.float32(rays[3, 2]),
+            np.float32(rays[4, 0]), np.float32(rays[4, 1]), np.float32(rays[4, 2]),
+            np.float32(rays[5, 0]), np.float32(rays[5, 1]), np.float32(rays[5, 2]))
+
+
+@kernel
 def mirror_view(d0x, d0y, d0z, ax, ay, az, bx, by, bz, sx, sy):
     """(v, dv/dx, dv/dy) (9 floats) at image position (sx, sy) of a camera whose ray
     direction is d = d0 + sx a + sy b (the ray table's rows 3, 4, 5): v = -d / |d| and
@@ -599,10 +608,8 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     bx = rec[BR_DN_Y, lo:lo + n]
     by = rec[BR_DN_Y + 1, lo:lo + n]
     bz = rec[BR_DN_Y + 2, lo:lo + n]
-    # The ray table's direction rows as float32 scalars, read once.
-    d0x, d0y, d0z = np.float32(rays[3, 0]), np.float32(rays[3, 1]), np.float32(rays[3, 2])
-    d1x, d1y, d1z = np.float32(rays[4, 0]), np.float32(rays[4, 1]), np.float32(rays[4, 2])
-    d2x, d2y, d2z = np.float32(rays[5, 0]), np.float32(rays[5, 1]), np.float32(rays[5, 2])
+    # The ray table's direction rows as float32 scalars, read once, before the loop.
+    d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z = ray_directions(rays)
     h0 = env_info[1, EL_HEIGHT]
     w0 = env_info[1, EL_WIDTH]
     scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
@@ -628,7 +635,9 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             wok[k] = _ONE if ok else _ZERO
     # Level 0 for every lookup, in a loop without branches or calls (a footprint up to one
     # texel, no second level: most mirror and background lookups; -2 ns per lookup against
-    # _pick_level and _mip_fetch for all), then the others again through them.
+    # _pick_level and _mip_fetch for all), then the others again through them. The bilinear
+    # body repeats _mip_fetch's on purpose: with both calling one shared inline helper, the
+    # two compiled differently and the batch lost its bit-identity with env_lookup.
     base = env_info[1, EL_OFFSET]
     one = np.uint64(1)
     two = np.uint64(2)
@@ -673,9 +682,7 @@ def env_lookup_batch_many(env_data, env_info, rec, mirror, rays, work, out, chun
 def mirror_cone_many(rec, rays, out):
     """``out[k]`` = (rx, ry, rz, cone) of mirror record k: mirror_cone of its n and dn with
     mirror_view's v and dv at its image position, for tests."""
-    d0x, d0y, d0z = np.float32(rays[3, 0]), np.float32(rays[3, 1]), np.float32(rays[3, 2])
-    d1x, d1y, d1z = np.float32(rays[4, 0]), np.float32(rays[4, 1]), np.float32(rays[4, 2])
-    d2x, d2y, d2z = np.float32(rays[5, 0]), np.float32(rays[5, 1]), np.float32(rays[5, 2])
+    d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z = ray_directions(rays)
     for k in prange(rec.shape[1]):
         v = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, rec[BR_SX, k],
                         rec[BR_SY, k])

@@ -27,7 +27,7 @@ from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_SX, BR_SY,
                                       BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
                                       KIND_LATLONG, box_project, env_lookup,
                                       env_lookup_batch, env_lookup_roughness, mirror_cone,
-                                      reflect, sh_irradiance)
+                                      mirror_view, ray_directions, reflect, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
 from texrender.textures.sampling import mip_level, sample
 from texrender.textures.table import TEX_HEIGHT, TEX_WIDTH
@@ -657,9 +657,6 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                                  np.float32(db2dx), side)
             dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
                                                  np.float32(db2dy), side)
-            vxf = np.float32(vx)
-            vyf = np.float32(vy)
-            vzf = np.float32(vz)
             rough = mat_f[m, T.MAT_ROUGHNESS]
             # A mirror lookup in lat-long levels without a box is deferred to the end of the
             # row: the record carries n, its changes and the image position, env_lookup_batch
@@ -670,25 +667,13 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                      and env_p[T.E_BOX] == 0.0)
             cr = cg = cb = np.float32(0.0)
             if not defer:
-                # dv = -(d' - (v.d') v) / |d| for the ray direction's change d'
-                # (v = -d / |d|): mirror_view's formula, from the float64 v.
-                inv_len = np.float32(1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-300))
-                r4x = np.float32(rays[4, 0])
-                r4y = np.float32(rays[4, 1])
-                r4z = np.float32(rays[4, 2])
-                r5x = np.float32(rays[5, 0])
-                r5y = np.float32(rays[5, 1])
-                r5z = np.float32(rays[5, 2])
-                c4 = vxf * r4x + vyf * r4y + vzf * r4z
-                c5 = vxf * r5x + vyf * r5y + vzf * r5z
+                # The same v, dv and cone as the batch computes for a deferred mirror.
+                d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z = ray_directions(rays)
+                vxf, vyf, vzf, dvx_x, dvy_x, dvz_x, dvx_y, dvy_y, dvz_y = mirror_view(
+                    d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, np.float32(sx), np.float32(sy))
                 qrx, qry, qrz, cone = mirror_cone(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
-                                                  dnz_x, dnx_y, dny_y, dnz_y,
-                                                  (c4 * vxf - r4x) * inv_len,
-                                                  (c4 * vyf - r4y) * inv_len,
-                                                  (c4 * vzf - r4z) * inv_len,
-                                                  (c5 * vxf - r5x) * inv_len,
-                                                  (c5 * vyf - r5y) * inv_len,
-                                                  (c5 * vzf - r5z) * inv_len)
+                                                  dnz_x, dnx_y, dny_y, dnz_y, dvx_x, dvy_x,
+                                                  dvz_x, dvx_y, dvy_y, dvz_y)
                 if env_p[T.E_BOX] != 0.0:
                     qrx, qry, qrz, cs = box_project(np.float32(px), np.float32(py),
                                                     np.float32(pz), qrx, qry, qrz,
