@@ -382,8 +382,10 @@ def study(map_path: Path, doc: Path, quick: bool = False) -> dict:
         for mapping, (label, path, _) in files.items():
             cases[f"{mapping} {label}"] = _mirror_scene(path, mapping, (WIDTH, HEIGHT), 1.5,
                                                         (256, 128))
-        cases[f"latlong {files['latlong'][0]}, roughness 0.3"] = _mirror_scene(
-            files["latlong"][1], "latlong", (WIDTH, HEIGHT), 1.5, (256, 128), roughness=0.3)
+        for mapping in ("latlong", "sphere"):
+            label, path, _ = files[mapping]
+            cases[f"{mapping} {label}, roughness 0.3"] = _mirror_scene(
+                path, mapping, (WIDTH, HEIGHT), 1.5, (256, 128), roughness=0.3)
         for threads in sorted({1, threads_all}):
             best = {name: math.inf for name in cases}
             env_pass = {}
@@ -518,12 +520,12 @@ def format_study(res: dict) -> str:
         cells.append("-" if name.startswith("diffuse")
                      else f"{tm[threads[0]][name]['env_pass_ms']:.0f}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    mirror = [n for n in tm[threads[0]] if not n.startswith("diffuse")
-              and "roughness" not in n]
-    one = [tm[1][n]["delta_ns"] for n in mirror]
-    lookup = [r["lookup_ns"] for r in res["rows"] if r["filter"] == FILTERS[1.0]]
-    met = max(one) <= 15.0
-    negative = [t for t in threads if any(tm[t][n]["delta_ns"] < 0 for n in mirror)]
+    reflective = [n for n in tm[threads[0]] if not n.startswith("diffuse")]
+    wide = threads[-1]  # the frame's wall-clock time on every thread: what the target means
+    added = {n: tm[wide][n]["delta_ns"] for n in reflective}
+    one = [tm[1][n]["delta_ns"] for n in reflective] if 1 in tm else []
+    over = [n for n in reflective if added[n] > 15.0]
+    negative = [t for t in threads if any(tm[t][n]["delta_ns"] < 0 for n in reflective)]
 
     def filters_of(mapping, label):
         rows = [r for r in res["rows"] if r["mapping"] == mapping and r["size"] == label]
@@ -544,13 +546,15 @@ def format_study(res: dict) -> str:
         "",
         "## Reading the numbers",
         "",
-        f"- **Target (<= 15 ns per reflective pixel)**: a mirror reflection added "
-        f"{min(one):.1f} to {max(one):.1f} ns per reflective pixel to the shading pass on one "
-        "thread (the three mappings); the target is "
-        + ("met." if met else "**not met** on this machine. The lookup alone costs "
-           f"{min(lookup):.1f} to {max(lookup):.1f} ns of CPU time (first table), above the "
-           "target by itself; the rest of the delta is the reflection vector, its derivatives "
-           "for the cone, and the material's reflect branch.")
+        f"- **Target (<= 15 ns per reflective pixel)**: with {wide} threads (the frame's "
+        "shading time, as docs/speed-targets.md measures it) a reflection added "
+        f"{min(added.values()):.1f} to {max(added.values()):.1f} ns per reflective pixel "
+        "(every mapping, mirror and glossy); "
+        + ("the target is met by every row." if not over else
+           "the target is **not met** by " + ", ".join(f"{n} ({added[n]:.1f} ns)" for n in over)
+           + ".")
+        + (f" On one thread (what the reflection costs a core) {min(one):.1f} to "
+           f"{max(one):.1f} ns." if one else "")
         + f" Measured on a shared 2-core VM (load average {res['load'][0]:.1f} at the start, "
         f"{res['load'][1]:.1f} at the end); other processes inflate such figures, so they are "
         "upper bounds"

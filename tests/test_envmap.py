@@ -768,14 +768,18 @@ def test_envmap_cli_does_not_import_numba():
 
 # ---------------------------------------------------------------- deferred (batched) lookups
 
-def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
-    """env_lookup_batch (the shading kernel's deferred mirror lookups) gives env_lookup's
-    colours exactly: random directions and cones from sub-texel to whole-map, both poles, the
-    longitude seam, and zero / non-finite directions (the mean)."""
+@pytest.mark.parametrize("env_name", ["courtyard", "matcap"])
+def test_batched_lookups_equal_env_lookup(env_name, request):
+    """env_lookup_batch (the shading kernel's deferred lookups) gives env_lookup's colours
+    (see assert_batch_equal), in lat-long levels and a sphere map's: random directions and cones from
+    sub-texel to whole-map, both poles, the longitude seam, the sphere map's singular
+    direction, and zero / non-finite directions (the mean)."""
+    courtyard = request.getfixturevalue(env_name)
     rng = np.random.default_rng(11)
     n = 5000
     dirs = rng.normal(size=(n, 3))
     dirs[:4] = [[0, 1, 0], [0, -1, 0], [0, 0, -1], [1e-3, 0.2, -1.0]]  # poles, seam
+    dirs[7:9] = [[1e-4, 0, -1], [0, 1e-3, -1]]  # beside the sphere map's singular -z
     dirs[4] = 0.0
     dirs[5] = [np.inf, 0.0, 1.0]
     dirs[6] = [np.nan, 0.0, 1.0]
@@ -789,10 +793,22 @@ def test_batched_lookups_equal_env_lookup_bit_for_bit(courtyard):
     out = np.full((n, 3), np.nan, dtype=F32)
     em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, False, np.zeros((6, 3)),
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
-    assert np.array_equal(out, ref)
+    assert_batch_equal(out, ref, env_name)
     assert np.isfinite(out).all()
     mean = courtyard.data[em.ED_MEAN:em.ED_MEAN + 3]
     assert np.array_equal(out[4], mean) and np.array_equal(out[6], mean)
+
+
+def assert_batch_equal(out, ref, env_name):
+    """Lat-long batches equal env_lookup bit for bit. A sphere map's vectorised coordinate
+    loop computes 1/sqrt with vrsqrtps and a Newton step (LLVM under our fastmath flags) where
+    scalar env_lookup divides a square root, so s and t differ by an ulp at most: 3.8e-6 at
+    most in the colour of the metal_carpaint map (measured), bounded here with margin."""
+    if env_name == "courtyard":
+        assert np.array_equal(out, ref)
+    else:
+        np.testing.assert_allclose(out, ref, rtol=2e-5, atol=2e-6)
+        assert np.mean(out == ref) > 0.5
 
 
 # A perspective camera's ray table (texrender.camera: rows 3, 4, 5 are the direction at
@@ -852,18 +868,33 @@ def test_mirror_cone_is_the_reflection_and_its_differential():
     np.testing.assert_allclose(got[1:, 3], cone[1:], rtol=1e-4, atol=1e-9)
 
 
-def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(courtyard):
+@pytest.mark.parametrize("env_name", ["courtyard", "matcap"])
+def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(env_name, request):
     """A batch of mirror records (what the shading kernel defers) gives env_lookup at
-    mirror_cone's reflection and cone, bit for bit."""
+    mirror_cone's reflection and cone, bit for bit, and a glossy record (roughness > 0)
+    env_lookup_roughness there: roughness below, between and at the prefiltered levels,
+    above 1 and NaN (a mirror), in lat-long levels and in a sphere map."""
+    env = request.getfixturevalue(env_name)
     rng = np.random.default_rng(12)
     n = 3000
     rec = _mirror_records(rng, n)
+    rough = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.0, 1.1, n)).astype(F32)
+    rough[:6] = [0.1, 0.2, 0.5, 1.0, 1.5, np.nan]
+    rec[em.BR_ROUGH] = rough
     rc = np.zeros((n, 4), F32)
     em.mirror_cone_many(rec, RAYS, rc)
-    ref = lookup(courtyard, rc[:, :3], rc[:, 3].copy())
+    ref = lookup(env, rc[:, :3], rc[:, 3].copy())
+    glossy = rough > 0.0
+    assert 1000 < glossy.sum() < 2000
+    ref[glossy] = lookup_rough(env, rc[glossy, :3], rough[glossy], rc[glossy, 3].copy())
     chunk = 640
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)
-    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, True, RAYS,
+    em.env_lookup_batch_many(env.data, env.info, rec, True, RAYS,
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
-    assert np.array_equal(out, ref)
+    assert_batch_equal(out[~glossy], ref[~glossy], env_name)
+    # Glossy: the same code, inlined into another loop, where LLVM may hoist the division by
+    # the first level's roughness as a reciprocal (arcp): up to 1.2e-5 relative (measured).
+    np.testing.assert_allclose(out[glossy], ref[glossy], rtol=5e-5, atol=1e-6)
+    assert np.mean(out[glossy] == ref[glossy]) > 0.5
+    assert np.isfinite(out).all()

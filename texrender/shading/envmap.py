@@ -434,25 +434,15 @@ def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
     return r, g, bl
 
 
-@kernel
-def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
-    """Glossy RGB: the environment convolved with the Phong lobe of ``roughness`` (0..1)
-    around the world direction d, linear in roughness between the prefiltered levels; below
-    the first level's roughness it blends from the mirror lookup (``cone_width`` as in
-    :func:`env_lookup`, which roughness 0 equals up to rounding)."""
-    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
-    square = env_info[0, EI_KIND] == KIND_SPHERE
+@inline_kernel
+def _rough_fetch(env_data, env_info, u, v, s, t, p, f, roughness, square):
+    """env_lookup_roughness after the direction's maths: RGB for lat-long coordinates (u, v)
+    (the roughness levels'), for a sphere map also (s, t, p) (its MIP levels'), a footprint
+    of f level-0 texels and ``roughness``. Inlined at numba-IR level (see _mip_fetch), so the
+    batch's fix-up loop and env_lookup_roughness compile the same maths."""
     n_mip = env_info[0, EI_MIP_LEVELS]
     n_rough = env_info[0, EI_ROUGH_LEVELS]
-    w0 = env_info[1, EL_WIDTH]
-    h0 = env_info[1, EL_HEIGHT]
     rough = min(roughness, _ONE) if roughness > _ZERO else _ZERO  # NaN -> 0
-    u, v = _latlong_coords(x, y, z)
-    s, t, p = u, v, _ONE
-    if square:
-        s, t, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
-    else:
-        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT
     level, w_mip = _pick_level(f, n_mip)
     # The roughness bracket: unused slots hold 2 (> any roughness), so it is a count.
     k = 0
@@ -505,10 +495,30 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
             br, bg, bb = cr, cg, cb
     if mirror:
         ar, ag, ab = _rim_blend(env_data, square, p, ar, ag, ab)
+    return _lerp3(ar, ag, ab, br, bg, bb, w_b)
+
+
+@kernel
+def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
+    """Glossy RGB: the environment convolved with the Phong lobe of ``roughness`` (0..1)
+    around the world direction d, linear in roughness between the prefiltered levels; below
+    the first level's roughness it blends from the mirror lookup (``cone_width`` as in
+    :func:`env_lookup`, which roughness 0 equals up to rounding)."""
+    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+    square = env_info[0, EI_KIND] == KIND_SPHERE
+    w0 = env_info[1, EL_WIDTH]
+    h0 = env_info[1, EL_HEIGHT]
+    u, v = _latlong_coords(x, y, z)
+    s, t, p = u, v, _ONE
+    if square:
+        s, t, p, f = _sphere_coords(x, y, z, n2, cone_width, w0)
+    else:
+        f = cone_width * np.float32(h0) * _INV_PI * _FOOTPRINT
+    r, g, b = _rough_fetch(env_data, env_info, u, v, s, t, p, f, roughness, square)
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     if not ok:
         return mr, mg, mb
-    return _lerp3(ar, ag, ab, br, bg, bb, w_b)
+    return r, g, b
 
 
 # ---------------------------------------------------------------- deferred lookups
@@ -521,14 +531,17 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
 # cone from the differentials, see mirror_cone), never both: a select between the two would
 # compute on unset fields, and garbage that happens to be subnormal costs a microcode assist
 # per lane (measured: background lookups went from 10 to 30 ns on one thread).
-BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)  # BR_CONE: direction records only
+BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)
+BR_ROUGH = BR_CONE  # mirror records hold the material's roughness there (0: a mirror)
 BR_SX = 5     # the sample's image position x (mirror records, as all below): with the
 BR_SY = 6     # camera's ray table it gives v and its changes (mirror_view)
 BR_DN_X = 7   # 3: the change of n one pixel right
 BR_DN_Y = 10  # 3: ... one pixel down
 BATCH_REC = 13
-BW_U, BW_V, BW_F, BW_OK = range(4)
-BATCH_WORK = 4
+# Work rows: lat-long (u, v), footprint in level-0 texels, 1 or 0 for a usable direction,
+# and a sphere map's (s, t, p).
+BW_U, BW_V, BW_F, BW_OK, BW_S, BW_T, BW_P = range(7)
+BATCH_WORK = 7
 
 
 @kernel
@@ -574,32 +587,36 @@ def mirror_cone(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dnx_y, dny_y, dnz_y
 @device_kernel
 def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
-    from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n) in a lat-long environment (``info``
-    kind KIND_LATLONG: lat-long and cube maps). Direction records (``mirror`` False) give
+    from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n), in any environment (lat-long MIP
+    levels or a sphere map's). Direction records (``mirror`` False) give
     ``env_lookup(rec[BR_X:BR_Z + 1, k], rec[BR_CONE, k])``; mirror records the lookup of
     mirror_cone's reflection and cone from their n and dn and mirror_view's v and dv at
     their image position, for the camera ray table ``rays`` (float64 (6, 3), see
-    texrender.camera; unused for direction records).
+    texrender.camera; unused for direction records): env_lookup of it, or with a roughness
+    ``rec[BR_ROUGH, k] > 0`` env_lookup_roughness.
 
-    The shading kernel collects a row's mirror reflections (and background) and looks them
-    up here, after the row: the reflection, its cone and the direction-to-(u, v) maths
-    (rotation, two arctangent polynomials, square roots, divisions: most of a lookup) then
-    run in one loop of independent iterations over unit-stride columns, which LLVM
-    vectorises (8 lookups per AVX2 instruction), instead of one long dependency chain per
+    The shading kernel collects a row's reflections (and background) and looks them up
+    here, after the row: the reflection, its cone and the direction-to-texture maths
+    (rotation, arctangent polynomials or the sphere map's square roots, divisions: most of a
+    lookup) then run in one loop of independent iterations over unit-stride columns, which
+    LLVM vectorises (8 lookups per AVX2 instruction), instead of one long dependency chain per
     pixel between the rest of the shading; the texel fetches follow in scalar loops.
-    ``work`` is (BATCH_WORK, >= n) float32. The same helpers as env_lookup, so a direction
-    record's result is bit-identical to it, and a mirror record's to env_lookup of
-    mirror_cone's result (tests/test_envmap.py).
+    ``work`` is (BATCH_WORK, >= n) float32. The same helpers as env_lookup and
+    env_lookup_roughness, so a direction record's result is bit-identical to env_lookup, and
+    a mirror record's to the lookup of mirror_cone's result (tests/test_envmap.py).
     """
     wu = work[BW_U, 0:n]
     wv = work[BW_V, 0:n]
     wf = work[BW_F, 0:n]
     wok = work[BW_OK, 0:n]
+    ws = work[BW_S, 0:n]
+    wt = work[BW_T, 0:n]
+    wp = work[BW_P, 0:n]
     # Row slices of the whole C-contiguous rec are unit-stride (rec[:, lo:] would not be).
     rx = rec[BR_X, lo:lo + n]
     ry = rec[BR_Y, lo:lo + n]
     rz = rec[BR_Z, lo:lo + n]
-    rc = rec[BR_CONE, lo:lo + n]
+    rc = rec[BR_CONE, lo:lo + n]  # the cone, or a mirror record's roughness
     sx = rec[BR_SX, lo:lo + n]
     sy = rec[BR_SY, lo:lo + n]
     ax = rec[BR_DN_X, lo:lo + n]
@@ -610,10 +627,28 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     bz = rec[BR_DN_Y + 2, lo:lo + n]
     # The ray table's direction rows as float32 scalars, read once, before the loop.
     d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z = ray_directions(rays)
+    square = env_info[0, EI_KIND] == KIND_SPHERE
     h0 = env_info[1, EL_HEIGHT]
     w0 = env_info[1, EL_WIDTH]
-    scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # level-0 texels per radian of cone
-    if mirror:
+    scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # lat-long level-0 texels per radian
+    # One vectorised loop per kind of record and map. Each stores at most five work rows:
+    # with more (a sphere map's mirror loop storing (u, v) as well), LLVM needed more runtime
+    # checks that the rows do not overlap than it allows and left the loop scalar (measured:
+    # 43 instead of 17 ns per lookup on one thread).
+    if mirror and square:
+        for k in range(n):
+            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
+                                                             d2y, d2z, sx[k], sy[k])
+            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
+                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
+            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+            s, t, p, f = _sphere_coords(x, y, z, n2, cone, w0)
+            ws[k] = s
+            wt[k] = t
+            wp[k] = p
+            wf[k] = f
+            wok[k] = _ONE if ok else _ZERO
+    elif mirror:
         for k in range(n):
             vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
                                                              d2y, d2z, sx[k], sy[k])
@@ -624,6 +659,15 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             wu[k] = a
             wv[k] = b
             wf[k] = cone * scale
+            wok[k] = _ONE if ok else _ZERO
+    elif square:
+        for k in range(n):
+            ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
+            s, t, p, f = _sphere_coords(x, y, z, n2, rc[k], w0)
+            ws[k] = s
+            wt[k] = t
+            wp[k] = p
+            wf[k] = f
             wok[k] = _ONE if ok else _ZERO
     else:
         for k in range(n):
@@ -641,27 +685,64 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     base = env_info[1, EL_OFFSET]
     one = np.uint64(1)
     two = np.uint64(2)
-    for k in range(n):
-        i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
-        k0 = np.uint64(base + 3 * (w0 * j0 + i0))
-        k1 = np.uint64(base + 3 * (w0 * j0 + i1))
-        k2 = np.uint64(base + 3 * (w0 * j1 + i0))
-        k3 = np.uint64(base + 3 * (w0 * j1 + i1))
-        r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
-                            env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
-        r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
-                            env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
-        out[k, 0], out[k, 1], out[k, 2] = _lerp3(r0, g0, b0, r1, g1, b1, fy)
+    if square:
+        # Every sphere-map lookup blends towards the rim mean (a no-op from p = blend_p on,
+        # but env_lookup computes it always, and the batch matches it bit for bit).
+        rr, rg, rb = _rgb(env_data, ED_RIM)
+        for k in range(n):
+            i0, i1, j0, j1, fx, fy = _square_texels(ws[k], wt[k], w0, h0)
+            k0 = np.uint64(base + 3 * (w0 * j0 + i0))
+            k1 = np.uint64(base + 3 * (w0 * j0 + i1))
+            k2 = np.uint64(base + 3 * (w0 * j1 + i0))
+            k3 = np.uint64(base + 3 * (w0 * j1 + i1))
+            r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
+                                env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
+            r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
+                                env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
+            cr, cg, cb = _lerp3(r0, g0, b0, r1, g1, b1, fy)
+            q = min(wp[k] / env_data[ED_BLEND_P], _ONE)
+            out[k, 0], out[k, 1], out[k, 2] = _lerp3(rr, rg, rb, cr, cg, cb,
+                                                     q * q * (np.float32(3.0) - _TWO * q))
+    else:
+        for k in range(n):
+            i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
+            k0 = np.uint64(base + 3 * (w0 * j0 + i0))
+            k1 = np.uint64(base + 3 * (w0 * j0 + i1))
+            k2 = np.uint64(base + 3 * (w0 * j1 + i0))
+            k3 = np.uint64(base + 3 * (w0 * j1 + i1))
+            r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
+                                env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
+            r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
+                                env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
+            out[k, 0], out[k, 1], out[k, 2] = _lerp3(r0, g0, b0, r1, g1, b1, fy)
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     for k in range(n):
-        if wf[k] > _ONE or wok[k] == _ZERO:  # _pick_level's level 0 is f <= 1 (or NaN)
-            level, t = _pick_level(wf[k], n_levels)
-            r, g, b = _mip_fetch(env_data, env_info, wu[k], wv[k], level, t, False)
+        rough = rc[k] if mirror else _ZERO
+        # _pick_level's level 0 is f <= 1 (or NaN); glossy lookups read roughness levels.
+        if wf[k] > _ONE or wok[k] == _ZERO or rough > _ZERO:
+            a = ws[k] if square else wu[k]
+            b = wt[k] if square else wv[k]
+            p = wp[k] if square else _ONE
+            if rough > _ZERO:
+                u = wu[k]
+                v = wv[k]
+                if square:
+                    # A sphere map's roughness levels are lat-long: (u, v) of the eye-space
+                    # direction, which (s, t, p) give back: r = ((2s - 1) p, (2t - 1) p,
+                    # p^2 / 2 - 1) for unit r (p^2 = 2 + 2 rz); (0, 0, -1) at p = 0.
+                    u, v = _latlong_coords((_TWO * a - _ONE) * p, (_TWO * b - _ONE) * p,
+                                           _HALF * p * p - _ONE)
+                r, g, bl = _rough_fetch(env_data, env_info, u, v, a, b, p, wf[k], rough,
+                                        square)
+            else:
+                level, t = _pick_level(wf[k], n_levels)
+                r, g, bl = _mip_fetch(env_data, env_info, a, b, level, t, square)
+                r, g, bl = _rim_blend(env_data, square, p, r, g, bl)
             ok = wok[k] != _ZERO
             out[k, 0] = r if ok else mr
             out[k, 1] = g if ok else mg
-            out[k, 2] = b if ok else mb
+            out[k, 2] = bl if ok else mb
 
 
 # ---------------------------------------------------------------- batch kernels

@@ -23,9 +23,8 @@ from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel,
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_SX, BR_SY,
-                                      BR_WEIGHT, BR_X, BR_Y, BR_Z, EI_KIND,
-                                      KIND_LATLONG, box_project, env_lookup,
+from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_ROUGH, BR_SX, BR_SY,
+                                      BR_WEIGHT, BR_X, BR_Y, BR_Z, box_project, env_lookup,
                                       env_lookup_batch, env_lookup_roughness, mirror_cone,
                                       mirror_view, ray_directions, reflect, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
@@ -658,13 +657,13 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
                                                  np.float32(db2dy), side)
             rough = mat_f[m, T.MAT_ROUGHNESS]
-            # A mirror lookup in lat-long levels without a box is deferred to the end of the
-            # row: the record carries n, its changes and the image position, env_lookup_batch
+            # A reflection without a box is deferred to the end of the row: the record
+            # carries n, its changes, the image position and the roughness, env_lookup_batch
             # computes v (mirror_view), the reflection, its cone and the lookup, and the
             # caller adds f times its colour. Off the per-pixel dependency chain and in
-            # vectorised form (docs/environment-maps.md).
-            defer = (not (rough > 0.0) and env_info[0, EI_KIND] == KIND_LATLONG
-                     and env_p[T.E_BOX] == 0.0)
+            # vectorised form (docs/environment-maps.md). A box needs the point too: looked
+            # up here.
+            defer = env_p[T.E_BOX] == 0.0
             cr = cg = cb = np.float32(0.0)
             if not defer:
                 # The same v, dv and cone as the batch computes for a deferred mirror.
@@ -700,6 +699,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                 rec[BR_X, col] = nxf
                 rec[BR_Y, col] = nyf
                 rec[BR_Z, col] = nzf
+                rec[BR_ROUGH, col] = rough
                 rec[BR_SX, col] = np.float32(sx)
                 rec[BR_SY, col] = np.float32(sy)
                 rec[BR_DN_X, col] = dnx_x
@@ -745,8 +745,6 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                       | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
     env_data, env_info, env_sh, env_p = env
     env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
-    # The background's lookups join the row's batch when the batch can read the map.
-    bg_batch = env_bg and env_info[0, EI_KIND] == KIND_LATLONG
     want_shadow = (flags & (T.AOV_SHADOW | T.AOV_SHADOW_TEST)) != 0
     want_test = (flags & T.AOV_SHADOW_TEST) != 0
     n_lights = lights.shape[0]
@@ -867,26 +865,18 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                     ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
                     dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
                     cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
-                    if bg_batch:
-                        # Deferred like the mirror lookups: the batch adds rest times it.
-                        col = bg0 + n_bg
-                        rec[BR_X, col] = ddx_
-                        rec[BR_Y, col] = ddy_
-                        rec[BR_Z, col] = ddz_
-                        rec[BR_CONE, col] = cone
-                        rec[BR_WEIGHT, col] = rest
-                        rec_x[col] = x
-                        n_bg += 1
-                        beauty[y, x, 0] = r
-                        beauty[y, x, 1] = g
-                        beauty[y, x, 2] = b
-                    else:
-                        er_, eg_, eb_ = env_lookup(env_data, env_info, np.float32(ddx_),
-                                                   np.float32(ddy_), np.float32(ddz_),
-                                                   np.float32(cone))
-                        beauty[y, x, 0] = r + rest * er_
-                        beauty[y, x, 1] = g + rest * eg_
-                        beauty[y, x, 2] = b + rest * eb_
+                    # Deferred like the reflections: the batch adds rest times it.
+                    col = bg0 + n_bg
+                    rec[BR_X, col] = ddx_
+                    rec[BR_Y, col] = ddy_
+                    rec[BR_Z, col] = ddz_
+                    rec[BR_CONE, col] = cone
+                    rec[BR_WEIGHT, col] = rest
+                    rec_x[col] = x
+                    n_bg += 1
+                    beauty[y, x, 0] = r
+                    beauty[y, x, 1] = g
+                    beauty[y, x, 2] = b
                 else:
                     beauty[y, x, 0] = r + rest * bg_r
                     beauty[y, x, 1] = g + rest * bg_g
