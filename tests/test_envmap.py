@@ -898,3 +898,9 @@ def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(env_name, reques
     np.testing.assert_allclose(out[glossy], ref[glossy], rtol=5e-5, atol=1e-6)
     assert np.mean(out[glossy] == ref[glossy]) > 0.5
     assert np.isfinite(out).all()
+    # A batch of glossy records only (the batch then skips its level-0 loop).
+    rec[em.BR_ROUGH] = 0.3
+    em.env_lookup_batch_many(env.data, env.info, rec, True, RAYS,
+                             np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
+    ref = lookup_rough(env, rc[:, :3], 0.3, rc[:, 3].copy())
+    np.testing.assert_allclose(out, ref, rtol=5e-5, atol=1e-6)

@@ -677,15 +677,30 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             wv[k] = b
             wf[k] = rc[k] * scale
             wok[k] = _ONE if ok else _ZERO
+    n_glossy = 0
+    if mirror:
+        for k in range(n):
+            n_glossy += rc[k] > _ZERO
+    if square and n_glossy > 0:
+        # A sphere map's roughness levels are lat-long: (u, v) of the eye-space direction,
+        # which (s, t, p) give back: r = ((2s - 1) p, (2t - 1) p, p^2 / 2 - 1) for unit r
+        # (p^2 = 2 + 2 rz), (0, 0, -1) at p = 0. In a loop of its own: see above.
+        for k in range(n):
+            p = wp[k]
+            a, b = _latlong_coords((_TWO * ws[k] - _ONE) * p, (_TWO * wt[k] - _ONE) * p,
+                                   _HALF * p * p - _ONE)
+            wu[k] = a
+            wv[k] = b
     # Level 0 for every lookup, in a loop without branches or calls (a footprint up to one
     # texel, no second level: most mirror and background lookups; -2 ns per lookup against
     # _pick_level and _mip_fetch for all), then the others again through them. The bilinear
     # body repeats _mip_fetch's on purpose: with both calling one shared inline helper, the
-    # two compiled differently and the batch lost its bit-identity with env_lookup.
+    # two compiled differently and the batch lost its bit-identity with env_lookup. When
+    # every lookup is glossy, level 0 is skipped: the fix-up loop does them all.
     base = env_info[1, EL_OFFSET]
     one = np.uint64(1)
     two = np.uint64(2)
-    if square:
+    if n_glossy < n and square:
         # Every sphere-map lookup blends towards the rim mean (a no-op from p = blend_p on,
         # but env_lookup computes it always, and the batch matches it bit for bit).
         rr, rg, rb = _rgb(env_data, ED_RIM)
@@ -703,7 +718,7 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             q = min(wp[k] / env_data[ED_BLEND_P], _ONE)
             out[k, 0], out[k, 1], out[k, 2] = _lerp3(rr, rg, rb, cr, cg, cb,
                                                      q * q * (np.float32(3.0) - _TWO * q))
-    else:
+    elif n_glossy < n:
         for k in range(n):
             i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
             k0 = np.uint64(base + 3 * (w0 * j0 + i0))
@@ -725,16 +740,8 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             b = wt[k] if square else wv[k]
             p = wp[k] if square else _ONE
             if rough > _ZERO:
-                u = wu[k]
-                v = wv[k]
-                if square:
-                    # A sphere map's roughness levels are lat-long: (u, v) of the eye-space
-                    # direction, which (s, t, p) give back: r = ((2s - 1) p, (2t - 1) p,
-                    # p^2 / 2 - 1) for unit r (p^2 = 2 + 2 rz); (0, 0, -1) at p = 0.
-                    u, v = _latlong_coords((_TWO * a - _ONE) * p, (_TWO * b - _ONE) * p,
-                                           _HALF * p * p - _ONE)
-                r, g, bl = _rough_fetch(env_data, env_info, u, v, a, b, p, wf[k], rough,
-                                        square)
+                r, g, bl = _rough_fetch(env_data, env_info, wu[k], wv[k], a, b, p, wf[k],
+                                        rough, square)
             else:
                 level, t = _pick_level(wf[k], n_levels)
                 r, g, bl = _mip_fetch(env_data, env_info, a, b, level, t, square)
