@@ -91,8 +91,9 @@ def _lookup_kernel(env_data, env_info, dirs, cones, out):
 @parallel_kernel
 def _batch_kernel(env_data, env_info, rec, rays, work, out):
     """Row by row through env_lookup_batch, as the shading kernel defers mirror lookups."""
+    no_box = env_data[0:0]  # a map at infinity
     for y in prange(rec.shape[0]):
-        em.env_lookup_batch(env_data, env_info, rec[y], 0, rec.shape[2], False, rays,
+        em.env_lookup_batch(env_data, env_info, no_box, rec[y], 0, rec.shape[2], False, rays,
                             work[y], out[y])
 
 
@@ -292,7 +293,13 @@ def _envmap_for(mapping, env, view):
                            else None)
 
 
-def _mirror_scene(env_file, mapping, size, distance, segments, reflect=True, roughness=0.0):
+# A room around the study's sphere for the box-projected (local) map: 10 units wide, the
+# map captured at its centre.
+STUDY_BOX = {"box_min": [-5.0, -5.0, -5.0], "box_max": [5.0, 5.0, 5.0], "centre": [0.0, 0.0, 0.0]}
+
+
+def _mirror_scene(env_file, mapping, size, distance, segments, reflect=True, roughness=0.0,
+                  box=False):
     from texrender.scene import parse_scene
 
     material = ({"albedo": [0.0, 0.0, 0.0],
@@ -304,7 +311,8 @@ def _mirror_scene(env_file, mapping, size, distance, segments, reflect=True, rou
         "camera": {"eye": [0.0, 0.0, distance], "look_at": [0.0, 0.0, 0.0],
                    "fov": STUDY_FOV},
         "materials": {"m": material},
-        "environment": {"file": str(env_file), "mapping": mapping, "visible": False},
+        "environment": {"file": str(env_file), "mapping": mapping, "visible": False,
+                        **(STUDY_BOX if box else {})},
         "objects": [{"mesh": "sphere", "radius": 1.0, "segments": list(segments),
                      "material": "m"}],
     })
@@ -386,6 +394,9 @@ def study(map_path: Path, doc: Path, quick: bool = False) -> dict:
             label, path, _ = files[mapping]
             cases[f"{mapping} {label}, roughness 0.3"] = _mirror_scene(
                 path, mapping, (WIDTH, HEIGHT), 1.5, (256, 128), roughness=0.3)
+        label, path, _ = files["latlong"]
+        cases[f"latlong {label}, box-projected"] = _mirror_scene(
+            path, "latlong", (WIDTH, HEIGHT), 1.5, (256, 128), box=True)
         for threads in sorted({1, threads_all}):
             best = {name: math.inf for name in cases}
             env_pass = {}

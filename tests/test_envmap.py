@@ -791,12 +791,16 @@ def test_batched_lookups_equal_env_lookup(env_name, request):
     chunk = 777  # several chunks, the last one partial
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)
-    em.env_lookup_batch_many(courtyard.data, courtyard.info, rec, False, np.zeros((6, 3)),
-                             np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
+    em.env_lookup_batch_many(courtyard.data, courtyard.info, NO_BOX, rec, False,
+                             np.zeros((6, 3)), np.zeros((chunks, em.BATCH_WORK, chunk), F32),
+                             out, chunk)
     assert_batch_equal(out, ref, env_name)
     assert np.isfinite(out).all()
     mean = courtyard.data[em.ED_MEAN:em.ED_MEAN + 3]
     assert np.array_equal(out[4], mean) and np.array_equal(out[6], mean)
+
+
+NO_BOX = np.zeros(0, F32)  # env_lookup_batch's box argument for a map at infinity
 
 
 def assert_batch_equal(out, ref, env_name):
@@ -890,7 +894,7 @@ def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(env_name, reques
     chunk = 640
     chunks = -(-n // chunk)
     out = np.full((n, 3), np.nan, dtype=F32)
-    em.env_lookup_batch_many(env.data, env.info, rec, True, RAYS,
+    em.env_lookup_batch_many(env.data, env.info, NO_BOX, rec, True, RAYS,
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
     assert_batch_equal(out[~glossy], ref[~glossy], env_name)
     # Glossy: the same code, inlined into another loop, where LLVM may hoist the division by
@@ -900,7 +904,42 @@ def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(env_name, reques
     assert np.isfinite(out).all()
     # A batch of glossy records only (the batch then skips its level-0 loop).
     rec[em.BR_ROUGH] = 0.3
-    em.env_lookup_batch_many(env.data, env.info, rec, True, RAYS,
+    em.env_lookup_batch_many(env.data, env.info, NO_BOX, rec, True, RAYS,
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
     ref = lookup_rough(env, rc[:, :3], 0.3, rc[:, 3].copy())
     np.testing.assert_allclose(out, ref, rtol=5e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("env_name", ["courtyard", "matcap"])
+def test_batched_box_projected_mirrors_equal_env_lookup_of_box_project(env_name, request):
+    """With a box, a batch of mirror records looks up box_project's direction of the record's
+    point and mirror_cone's reflection, with the cone times its factor (env_lookup_roughness
+    for glossy records); a point outside the box keeps the reflection."""
+    env = request.getfixturevalue(env_name)
+    rng = np.random.default_rng(13)
+    n = 2000
+    rec = _mirror_records(rng, n)
+    rough = np.where(rng.random(n) < 0.7, 0.0, rng.uniform(0.05, 1.0, n)).astype(F32)
+    rec[em.BR_ROUGH] = rough
+    box = np.array([-3, -1, -3, 3, 4, 3, 0, 1, 0], F32)
+    points = rng.uniform(box[:3] + 0.01, box[3:6] - 0.01, (n, 3)).astype(F32)
+    points[0] = [5.0, 0.0, 0.0]  # outside
+    rec[em.BR_P:em.BR_P + 3] = points.T
+    rc = np.zeros((n, 4), F32)
+    em.mirror_cone_many(rec, RAYS, rc)
+    proj = np.zeros((n, 4), F32)
+    em.box_project_many(points, np.ascontiguousarray(rc[:, :3]), box, proj)
+    assert np.array_equal(proj[0, :3], rc[0, :3]) and proj[0, 3] == 1.0
+    assert np.all(proj[1:, 3] != 1.0)  # every inside point's direction was re-aimed
+    cones = (rc[:, 3] * proj[:, 3]).astype(F32)
+    ref = lookup(env, proj[:, :3], cones)
+    glossy = rough > 0.0
+    ref[glossy] = lookup_rough(env, proj[glossy, :3], rough[glossy], cones[glossy])
+    chunk = 500
+    out = np.full((n, 3), np.nan, dtype=F32)
+    em.env_lookup_batch_many(env.data, env.info, box, rec, True, RAYS,
+                             np.zeros((n // chunk, em.BATCH_WORK, chunk), F32), out, chunk)
+    # The box's loop is another context again (see assert_batch_equal).
+    np.testing.assert_allclose(out, ref, rtol=5e-5, atol=2e-6)
+    assert np.mean(out == ref) > 0.5
+    assert np.isfinite(out).all()

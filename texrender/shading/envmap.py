@@ -192,34 +192,43 @@ def box_project(px, py, pz, rx, ry, rz, box_min, box_max, centre):
     (= t / |h - centre|: the patch the cone covers at the wall, seen from the centre). A ray
     that misses the box (p outside it) keeps r and scale 1.
     """
-    t_in = -np.float32(np.inf)
-    t_out = np.float32(np.inf)
-    for a in range(3):
-        if a == 0:
-            p, r = px, rx
-        elif a == 1:
-            p, r = py, ry
-        else:
-            p, r = pz, rz
-        lo = box_min[a]
-        hi = box_max[a]
-        if abs(r) > _TINY:
-            t0 = (lo - p) / r
-            t1 = (hi - p) / r
-            t_in = max(t_in, min(t0, t1))
-            t_out = min(t_out, max(t0, t1))
-        elif p < lo or p > hi:
-            return rx, ry, rz, _ONE
-    if not (_ZERO < t_out < _HUGE) or t_out < t_in:
-        return rx, ry, rz, _ONE
-    dx = px + t_out * rx - centre[0]
-    dy = py + t_out * ry - centre[1]
-    dz = pz + t_out * rz - centre[2]
+    return _box_project(px, py, pz, rx, ry, rz, box_min[0], box_min[1], box_min[2],
+                        box_max[0], box_max[1], box_max[2], centre[0], centre[1], centre[2])
+
+
+@kernel
+def _slab(t_in, t_out, miss, p, r, lo, hi):
+    """One axis of the slab test: the ray's (t_in, t_out) clipped to [lo, hi], and whether a
+    ray along the slab (|r| <= 1e-30) starts outside it. Selects, no branches."""
+    parallel = not (abs(r) > _TINY)
+    t0 = _ZERO if parallel else (lo - p) / r
+    t1 = _ZERO if parallel else (hi - p) / r
+    t_in = t_in if parallel else max(t_in, min(t0, t1))
+    t_out = t_out if parallel else min(t_out, max(t0, t1))
+    return t_in, t_out, miss | (parallel & ((p < lo) | (p > hi)))
+
+
+@inline_kernel
+def _box_project(px, py, pz, rx, ry, rz, lx, ly, lz, hx, hy, hz, cx, cy, cz):
+    """box_project with the box (l, h) and centre c as scalars: branch-free, free of array
+    reads and inlined at numba-IR level (LLVM found it too big to inline, and a call left
+    env_lookup_batch's loop over it scalar: 52 instead of 17 ns per lookup), so the loop
+    vectorises."""
+    t_in, t_out, miss = _slab(-np.float32(np.inf), np.float32(np.inf), False, px, rx, lx, hx)
+    t_in, t_out, miss = _slab(t_in, t_out, miss, py, ry, ly, hy)
+    t_in, t_out, miss = _slab(t_in, t_out, miss, pz, rz, lz, hz)
+    hit = (not miss) & (_ZERO < t_out) & (t_out < _HUGE) & (not (t_out < t_in))
+    t = t_out if hit else _ZERO
+    dx = px + t * rx - cx
+    dy = py + t * ry - cy
+    dz = pz + t * rz - cz
     d2 = dx * dx + dy * dy + dz * dz
-    if not (d2 > _TINY):
-        return rx, ry, rz, _ONE
-    inv = _ONE / math.sqrt(d2)
-    return dx * inv, dy * inv, dz * inv, t_out * math.sqrt(rx * rx + ry * ry + rz * rz) * inv
+    hit = hit & (d2 > _TINY)
+    inv = _ONE / math.sqrt(d2 if hit else _ONE)
+    scale = t * math.sqrt(rx * rx + ry * ry + rz * rz) * inv
+    if hit:
+        return dx * inv, dy * inv, dz * inv, scale
+    return rx, ry, rz, _ONE
 
 
 @kernel
@@ -532,12 +541,14 @@ def env_lookup_roughness(env_data, env_info, dx, dy, dz, roughness, cone_width):
 # compute on unset fields, and garbage that happens to be subnormal costs a microcode assist
 # per lane (measured: background lookups went from 10 to 30 ns on one thread).
 BR_X, BR_Y, BR_Z, BR_CONE, BR_WEIGHT = range(5)
-BR_ROUGH = BR_CONE  # mirror records hold the material's roughness there (0: a mirror)
 BR_SX = 5     # the sample's image position x (mirror records, as all below): with the
 BR_SY = 6     # camera's ray table it gives v and its changes (mirror_view)
 BR_DN_X = 7   # 3: the change of n one pixel right
 BR_DN_Y = 10  # 3: ... one pixel down
-BATCH_REC = 13
+BR_ROUGH = 13  # the material's roughness (0: a mirror)
+BR_P = 14     # 3: the surface point, for a box-projected environment only
+BATCH_REC = 17
+BOX_SIZE = 9  # env_lookup_batch's box: min (3), max (3), the map's centre (3)
 # Work rows: lat-long (u, v), footprint in level-0 texels, 1 or 0 for a usable direction,
 # and a sphere map's (s, t, p).
 BW_U, BW_V, BW_F, BW_OK, BW_S, BW_T, BW_P = range(7)
@@ -585,7 +596,7 @@ def mirror_cone(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dnx_y, dny_y, dnz_y
 
 
 @device_kernel
-def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
+def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, out):
     """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
     from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n), in any environment (lat-long MIP
     levels or a sphere map's). Direction records (``mirror`` False) give
@@ -593,7 +604,9 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     mirror_cone's reflection and cone from their n and dn and mirror_view's v and dv at
     their image position, for the camera ray table ``rays`` (float64 (6, 3), see
     texrender.camera; unused for direction records): env_lookup of it, or with a roughness
-    ``rec[BR_ROUGH, k] > 0`` env_lookup_roughness.
+    ``rec[BR_ROUGH, k] > 0`` env_lookup_roughness. ``box`` (float32, BOX_SIZE or empty: no
+    box) makes mirror lookups box-projected: the lookup of box_project's direction from the
+    record's point BR_P along the reflection, with the cone times its factor.
 
     The shading kernel collects a row's reflections (and background) and looks them up
     here, after the row: the reflection, its cone and the direction-to-texture maths
@@ -616,7 +629,8 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     rx = rec[BR_X, lo:lo + n]
     ry = rec[BR_Y, lo:lo + n]
     rz = rec[BR_Z, lo:lo + n]
-    rc = rec[BR_CONE, lo:lo + n]  # the cone, or a mirror record's roughness
+    rc = rec[BR_CONE, lo:lo + n]
+    rough_k = rec[BR_ROUGH, lo:lo + n]
     sx = rec[BR_SX, lo:lo + n]
     sy = rec[BR_SY, lo:lo + n]
     ax = rec[BR_DN_X, lo:lo + n]
@@ -631,11 +645,44 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     h0 = env_info[1, EL_HEIGHT]
     w0 = env_info[1, EL_WIDTH]
     scale = np.float32(h0) * _INV_PI * _FOOTPRINT  # lat-long level-0 texels per radian
-    # One vectorised loop per kind of record and map. Each stores at most five work rows:
-    # with more (a sphere map's mirror loop storing (u, v) as well), LLVM needed more runtime
-    # checks that the rows do not overlap than it allows and left the loop scalar (measured:
-    # 43 instead of 17 ns per lookup on one thread).
-    if mirror and square:
+    boxed = mirror and box.shape[0] >= BOX_SIZE
+    # Box-projected reflections (boxed) look up box_project's direction from the record's
+    # point, not the reflection itself.
+    px = rec[BR_P, lo:lo + n]
+    py = rec[BR_P + 1, lo:lo + n]
+    pz = rec[BR_P + 2, lo:lo + n]
+    # The box as scalars (see _box_project); zeros when there is none.
+    b0 = box[0] if boxed else _ZERO
+    b1 = box[1] if boxed else _ZERO
+    b2 = box[2] if boxed else _ZERO
+    b3 = box[3] if boxed else _ZERO
+    b4 = box[4] if boxed else _ZERO
+    b5 = box[5] if boxed else _ZERO
+    b6 = box[6] if boxed else _ZERO
+    b7 = box[7] if boxed else _ZERO
+    b8 = box[8] if boxed else _ZERO
+    # One vectorised loop per kind of record and map (the box's loops repeat the others with
+    # one call more: with a branch inside one loop LLVM left it scalar, 37 instead of 15 ns
+    # per lookup). Each loop stores at most five work rows: with more (a sphere map's mirror
+    # loop storing (u, v) as well), LLVM needed more runtime checks that the rows do not
+    # overlap than it allows and left the loop scalar (measured: 43 instead of 17 ns).
+    if mirror and square and boxed:
+        for k in range(n):
+            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
+                                                             d2y, d2z, sx[k], sy[k])
+            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
+                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
+            dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
+                                          b5, b6, b7, b8)
+            cone *= cs
+            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+            s, t, p, f = _sphere_coords(x, y, z, n2, cone, w0)
+            ws[k] = s
+            wt[k] = t
+            wp[k] = p
+            wf[k] = f
+            wok[k] = _ONE if ok else _ZERO
+    elif mirror and square:
         for k in range(n):
             vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
                                                              d2y, d2z, sx[k], sy[k])
@@ -647,6 +694,21 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
             wt[k] = t
             wp[k] = p
             wf[k] = f
+            wok[k] = _ONE if ok else _ZERO
+    elif boxed:
+        for k in range(n):
+            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
+                                                             d2y, d2z, sx[k], sy[k])
+            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
+                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
+            dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
+                                          b5, b6, b7, b8)
+            cone *= cs
+            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+            a, b = _latlong_coords(x, y, z)
+            wu[k] = a
+            wv[k] = b
+            wf[k] = cone * scale
             wok[k] = _ONE if ok else _ZERO
     elif mirror:
         for k in range(n):
@@ -680,7 +742,7 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     n_glossy = 0
     if mirror:
         for k in range(n):
-            n_glossy += rc[k] > _ZERO
+            n_glossy += rough_k[k] > _ZERO
     if square and n_glossy > 0:
         # A sphere map's roughness levels are lat-long: (u, v) of the eye-space direction,
         # which (s, t, p) give back: r = ((2s - 1) p, (2t - 1) p, p^2 / 2 - 1) for unit r
@@ -733,7 +795,7 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     for k in range(n):
-        rough = rc[k] if mirror else _ZERO
+        rough = rough_k[k] if mirror else _ZERO
         # _pick_level's level 0 is f <= 1 (or NaN); glossy lookups read roughness levels.
         if wf[k] > _ONE or wok[k] == _ZERO or rough > _ZERO:
             a = ws[k] if square else wu[k]
@@ -755,14 +817,14 @@ def env_lookup_batch(env_data, env_info, rec, lo, n, mirror, rays, work, out):
 # ---------------------------------------------------------------- batch kernels
 
 @parallel_kernel
-def env_lookup_batch_many(env_data, env_info, rec, mirror, rays, work, out, chunk):
+def env_lookup_batch_many(env_data, env_info, box, rec, mirror, rays, work, out, chunk):
     """env_lookup_batch over ``rec`` (BATCH_REC, n), direction or ``mirror`` records, in chunks
     of ``chunk`` records (work: (chunks, BATCH_WORK, chunk)), for tests and benchmarks."""
     n = rec.shape[1]
     for c in prange(work.shape[0]):
         lo = c * chunk
         hi = min(lo + chunk, n)
-        env_lookup_batch(env_data, env_info, rec, lo, hi - lo, mirror, rays, work[c],
+        env_lookup_batch(env_data, env_info, box, rec, lo, hi - lo, mirror, rays, work[c],
                          out[lo:hi])
 
 
@@ -778,6 +840,16 @@ def mirror_cone_many(rec, rays, out):
                         rec[BR_DN_X, k], rec[BR_DN_X + 1, k], rec[BR_DN_X + 2, k],
                         rec[BR_DN_Y, k], rec[BR_DN_Y + 1, k], rec[BR_DN_Y + 2, k], v[3], v[4],
                         v[5], v[6], v[7], v[8])
+        for c in range(4):
+            out[k, c] = r[c]
+
+
+@parallel_kernel
+def box_project_many(points, dirs, box, out):
+    """``out[k]`` = box_project(points[k], dirs[k]) in ``box`` (BOX_SIZE), for tests."""
+    for k in prange(points.shape[0]):
+        r = box_project(points[k, 0], points[k, 1], points[k, 2], dirs[k, 0], dirs[k, 1],
+                        dirs[k, 2], box[0:3], box[3:6], box[6:9])
         for c in range(4):
             out[k, c] = r[c]
 

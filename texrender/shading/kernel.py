@@ -23,10 +23,9 @@ from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel,
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
-from texrender.shading.envmap import (BR_CONE, BR_DN_X, BR_DN_Y, BR_ROUGH, BR_SX, BR_SY,
-                                      BR_WEIGHT, BR_X, BR_Y, BR_Z, box_project, env_lookup,
-                                      env_lookup_batch, env_lookup_roughness, mirror_cone,
-                                      mirror_view, ray_directions, reflect, sh_irradiance)
+from texrender.shading.envmap import (BOX_SIZE, BR_CONE, BR_DN_X, BR_DN_Y, BR_P, BR_ROUGH,
+                                      BR_SX, BR_SY, BR_WEIGHT, BR_X, BR_Y, BR_Z,
+                                      env_lookup_batch, reflect, sh_irradiance)
 from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
 from texrender.textures.sampling import mip_level, sample
 from texrender.textures.table import TEX_HEIGHT, TEX_WIDTH
@@ -656,58 +655,37 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                                  np.float32(db2dx), side)
             dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
                                                  np.float32(db2dy), side)
-            rough = mat_f[m, T.MAT_ROUGHNESS]
-            # A reflection without a box is deferred to the end of the row: the record
-            # carries n, its changes, the image position and the roughness, env_lookup_batch
-            # computes v (mirror_view), the reflection, its cone and the lookup, and the
-            # caller adds f times its colour. Off the per-pixel dependency chain and in
-            # vectorised form (docs/environment-maps.md). A box needs the point too: looked
-            # up here.
-            defer = env_p[T.E_BOX] == 0.0
-            cr = cg = cb = np.float32(0.0)
-            if not defer:
-                # The same v, dv and cone as the batch computes for a deferred mirror.
-                d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z = ray_directions(rays)
-                vxf, vyf, vzf, dvx_x, dvy_x, dvz_x, dvx_y, dvy_y, dvz_y = mirror_view(
-                    d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, np.float32(sx), np.float32(sy))
-                qrx, qry, qrz, cone = mirror_cone(nxf, nyf, nzf, vxf, vyf, vzf, dnx_x, dny_x,
-                                                  dnz_x, dnx_y, dny_y, dnz_y, dvx_x, dvy_x,
-                                                  dvz_x, dvx_y, dvy_y, dvz_y)
-                if env_p[T.E_BOX] != 0.0:
-                    qrx, qry, qrz, cs = box_project(np.float32(px), np.float32(py),
-                                                    np.float32(pz), qrx, qry, qrz,
-                                                    env_p[T.E_BOX_MIN:T.E_BOX_MIN + 3],
-                                                    env_p[T.E_BOX_MAX:T.E_BOX_MAX + 3],
-                                                    env_p[T.E_CENTRE:T.E_CENTRE + 3])
-                    cone *= cs
-                if rough > 0.0:
-                    cr, cg, cb = env_lookup_roughness(env_data, env_info, qrx, qry, qrz, rough,
-                                                      cone)
-                else:
-                    cr, cg, cb = env_lookup(env_data, env_info, qrx, qry, qrz, cone)
+            # Every reflection is deferred to the end of the row: the record carries n, its
+            # changes, the image position, the roughness (and for a box-projected map the
+            # point), env_lookup_batch computes v (mirror_view), the reflection, its cone and
+            # the lookup, and the caller adds f times its colour. Off the per-pixel
+            # dependency chain and in vectorised form (docs/environment-maps.md).
             f = strength
             if mat_f[m, T.MAT_FRESNEL] != 0.0:
                 c = min(max(nx * vx + ny * vy + nz * vz, 0.0), 1.0)
                 f0 = mat_f[m, T.MAT_F0]
                 f = strength * (f0 + (1.0 - f0) * (1.0 - c) ** 5)
             keep = np.float32(1.0 - f)
-            lr = lr * keep + np.float32(f) * cr
-            lg = lg * keep + np.float32(f) * cg
-            lb = lb * keep + np.float32(f) * cb
-            if defer:
-                d_f = np.float32(f)
-                rec[BR_X, col] = nxf
-                rec[BR_Y, col] = nyf
-                rec[BR_Z, col] = nzf
-                rec[BR_ROUGH, col] = rough
-                rec[BR_SX, col] = np.float32(sx)
-                rec[BR_SY, col] = np.float32(sy)
-                rec[BR_DN_X, col] = dnx_x
-                rec[BR_DN_X + 1, col] = dny_x
-                rec[BR_DN_X + 2, col] = dnz_x
-                rec[BR_DN_Y, col] = dnx_y
-                rec[BR_DN_Y + 1, col] = dny_y
-                rec[BR_DN_Y + 2, col] = dnz_y
+            lr = lr * keep
+            lg = lg * keep
+            lb = lb * keep
+            d_f = np.float32(f)
+            rec[BR_X, col] = nxf
+            rec[BR_Y, col] = nyf
+            rec[BR_Z, col] = nzf
+            rec[BR_SX, col] = np.float32(sx)
+            rec[BR_SY, col] = np.float32(sy)
+            rec[BR_DN_X, col] = dnx_x
+            rec[BR_DN_X + 1, col] = dny_x
+            rec[BR_DN_X + 2, col] = dnz_x
+            rec[BR_DN_Y, col] = dnx_y
+            rec[BR_DN_Y + 1, col] = dny_y
+            rec[BR_DN_Y + 2, col] = dnz_y
+            rec[BR_ROUGH, col] = mat_f[m, T.MAT_ROUGHNESS]
+            if env_p[T.E_BOX] != 0.0:
+                rec[BR_P, col] = np.float32(px)
+                rec[BR_P + 1, col] = np.float32(py)
+                rec[BR_P + 2, col] = np.float32(pz)
     if extra:
         extra_acc[8] += w * np.float32(rx_)
         extra_acc[9] += w * np.float32(ry_)
@@ -745,6 +723,9 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                       | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
     env_data, env_info, env_sh, env_p = env
     env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
+    # A box-projected map's box and centre for the batch (empty: the map is at infinity).
+    n_box = BOX_SIZE if env_p[T.E_BOX] != 0.0 else 0
+    env_box = env_p[T.E_BOX_MIN:T.E_BOX_MIN + n_box]
     want_shadow = (flags & (T.AOV_SHADOW | T.AOV_SHADOW_TEST)) != 0
     want_test = (flags & T.AOV_SHADOW_TEST) != 0
     n_lights = lights.shape[0]
@@ -928,8 +909,8 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
                 lo = 0 if mirror else bg0
                 n_batch = n_rec if mirror else n_bg
                 if n_batch > 0:
-                    env_lookup_batch(env_data, env_info, rec, lo, n_batch, mirror, rays,
-                                     scratch[4][thread], rgb)
+                    env_lookup_batch(env_data, env_info, env_box, rec, lo, n_batch, mirror,
+                                     rays, scratch[4][thread], rgb)
                     for k in range(n_batch):
                         xk = rec_x[lo + k]
                         wk = rec[BR_WEIGHT, lo + k]
