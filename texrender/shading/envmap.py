@@ -444,6 +444,26 @@ def env_lookup(env_data, env_info, dx, dy, dz, cone_width, world=True):
 
 
 @inline_kernel
+def _bilinear(env_data, base, w, i0, i1, j0, j1, fx, fy):
+    """RGB of the bilinear lookup at texels (i0 | i1, j0 | j1), weights (fx, fy), of the level
+    of width w from float ``base`` of env_data: _mip_fetch's body, for _rough_fetch and the
+    batch's level-0 loops. (_mip_fetch keeps its own copy: calling this, it compiled
+    differently from the batch's level-0 loop, and the batch lost its bit-identity with
+    env_lookup.)"""
+    one = np.uint64(1)
+    two = np.uint64(2)
+    k0 = np.uint64(base + 3 * (w * j0 + i0))
+    k1 = np.uint64(base + 3 * (w * j0 + i1))
+    k2 = np.uint64(base + 3 * (w * j1 + i0))
+    k3 = np.uint64(base + 3 * (w * j1 + i1))
+    r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
+                        env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
+    r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
+                        env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
+    return _lerp3(r0, g0, b0, r1, g1, b1, fy)
+
+
+@inline_kernel
 def _rough_fetch(env_data, env_info, u, v, s, t, p, f, roughness, square):
     """env_lookup_roughness after the direction's maths: RGB for lat-long coordinates (u, v)
     (the roughness levels'), for a sphere map also (s, t, p) (its MIP levels'), a footprint
@@ -476,8 +496,6 @@ def _rough_fetch(env_data, env_info, u, v, s, t, p, f, roughness, square):
         row_b = rough_row + min(k + 1, n_rough - 1)
         w_b = (rough - lo) / (hi - lo) if k < n_rough - 1 else _ZERO
     ar = ag = ab = br = bg = bb = _ZERO
-    one = np.uint64(1)
-    two = np.uint64(2)
     for i in range(3 if w_b > _ZERO else (2 if w_a > _ZERO else 1)):
         row = row_a0 if i == 0 else (row_a1 if i == 1 else row_b)
         base = env_info[row, EL_OFFSET]
@@ -487,15 +505,7 @@ def _rough_fetch(env_data, env_info, u, v, s, t, p, f, roughness, square):
             i0, i1, j0, j1, fx, fy = _square_texels(s, t, w, h)
         else:
             i0, i1, j0, j1, fx, fy = _latlong_texels(u, v, w, h)
-        k0 = np.uint64(base + 3 * (w * j0 + i0))
-        k1 = np.uint64(base + 3 * (w * j0 + i1))
-        k2 = np.uint64(base + 3 * (w * j1 + i0))
-        k3 = np.uint64(base + 3 * (w * j1 + i1))
-        r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
-                            env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
-        r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
-                            env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
-        cr, cg, cb = _lerp3(r0, g0, b0, r1, g1, b1, fy)
+        cr, cg, cb = _bilinear(env_data, base, w, i0, i1, j0, j1, fx, fy)
         if i == 0:
             ar, ag, ab = cr, cg, cb
         elif i == 1:
@@ -595,6 +605,41 @@ def mirror_cone(nx, ny, nz, vx, vy, vz, dnx_x, dny_x, dnz_x, dnx_y, dny_y, dnz_y
     return rx, ry, rz, math.sqrt(max(ax * ax + ay * ay + az * az, bx * bx + by * by + bz * bz))
 
 
+@inline_kernel
+def _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx, sy, nx, ny, nz, ax, ay, az,
+                bx, by, bz):
+    """(rx, ry, rz, cone) of a mirror record: mirror_cone of its normal n and changes a, b
+    with mirror_view's v and dv at its image position (sx, sy)."""
+    vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y,
+                                                     d2z, sx, sy)
+    return mirror_cone(nx, ny, nz, vx, vy, vz, ax, ay, az, bx, by, bz, cx, cy, cz, ex, ey, ez)
+
+
+@inline_kernel
+def _put_sphere(env_data, dx, dy, dz, cone, w0, ws, wt, wp, wf, wok, k):
+    """Work column k of a sphere-map lookup of world direction d with ``cone``: (s, t, p),
+    the footprint and ok."""
+    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+    s, t, p, f = _sphere_coords(x, y, z, n2, cone, w0)
+    ws[k] = s
+    wt[k] = t
+    wp[k] = p
+    wf[k] = f
+    wok[k] = _ONE if ok else _ZERO
+
+
+@inline_kernel
+def _put_latlong(env_data, dx, dy, dz, f, wu, wv, wf, wok, k):
+    """Work column k of a lat-long lookup of world direction d with a footprint of f level-0
+    texels: (u, v), f and ok."""
+    ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
+    u, v = _latlong_coords(x, y, z)
+    wu[k] = u
+    wv[k] = v
+    wf[k] = f
+    wok[k] = _ONE if ok else _ZERO
+
+
 @device_kernel
 def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, out):
     """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
@@ -668,77 +713,38 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
     # overlap than it allows and left the loop scalar (measured: 43 instead of 17 ns).
     if mirror and square and boxed:
         for k in range(n):
-            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
-                                                             d2y, d2z, sx[k], sy[k])
-            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
-                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
+            dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
+                                           sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
+                                           bx[k], by[k], bz[k])
             dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
                                           b5, b6, b7, b8)
-            cone *= cs
-            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
-            s, t, p, f = _sphere_coords(x, y, z, n2, cone, w0)
-            ws[k] = s
-            wt[k] = t
-            wp[k] = p
-            wf[k] = f
-            wok[k] = _ONE if ok else _ZERO
+            _put_sphere(env_data, dx, dy, dz, cone * cs, w0, ws, wt, wp, wf, wok, k)
     elif mirror and square:
         for k in range(n):
-            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
-                                                             d2y, d2z, sx[k], sy[k])
-            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
-                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
-            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
-            s, t, p, f = _sphere_coords(x, y, z, n2, cone, w0)
-            ws[k] = s
-            wt[k] = t
-            wp[k] = p
-            wf[k] = f
-            wok[k] = _ONE if ok else _ZERO
+            dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
+                                           sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
+                                           bx[k], by[k], bz[k])
+            _put_sphere(env_data, dx, dy, dz, cone, w0, ws, wt, wp, wf, wok, k)
     elif boxed:
         for k in range(n):
-            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
-                                                             d2y, d2z, sx[k], sy[k])
-            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
-                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
+            dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
+                                           sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
+                                           bx[k], by[k], bz[k])
             dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
                                           b5, b6, b7, b8)
-            cone *= cs
-            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
-            a, b = _latlong_coords(x, y, z)
-            wu[k] = a
-            wv[k] = b
-            wf[k] = cone * scale
-            wok[k] = _ONE if ok else _ZERO
+            _put_latlong(env_data, dx, dy, dz, cone * cs * scale, wu, wv, wf, wok, k)
     elif mirror:
         for k in range(n):
-            vx, vy, vz, cx, cy, cz, ex, ey, ez = mirror_view(d0x, d0y, d0z, d1x, d1y, d1z, d2x,
-                                                             d2y, d2z, sx[k], sy[k])
-            dx, dy, dz, cone = mirror_cone(rx[k], ry[k], rz[k], vx, vy, vz, ax[k], ay[k],
-                                           az[k], bx[k], by[k], bz[k], cx, cy, cz, ex, ey, ez)
-            ok, x, y, z, n2 = _map_direction(env_data, dx, dy, dz, True)
-            a, b = _latlong_coords(x, y, z)
-            wu[k] = a
-            wv[k] = b
-            wf[k] = cone * scale
-            wok[k] = _ONE if ok else _ZERO
+            dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
+                                           sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
+                                           bx[k], by[k], bz[k])
+            _put_latlong(env_data, dx, dy, dz, cone * scale, wu, wv, wf, wok, k)
     elif square:
         for k in range(n):
-            ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
-            s, t, p, f = _sphere_coords(x, y, z, n2, rc[k], w0)
-            ws[k] = s
-            wt[k] = t
-            wp[k] = p
-            wf[k] = f
-            wok[k] = _ONE if ok else _ZERO
+            _put_sphere(env_data, rx[k], ry[k], rz[k], rc[k], w0, ws, wt, wp, wf, wok, k)
     else:
         for k in range(n):
-            ok, x, y, z, n2 = _map_direction(env_data, rx[k], ry[k], rz[k], True)
-            a, b = _latlong_coords(x, y, z)
-            wu[k] = a
-            wv[k] = b
-            wf[k] = rc[k] * scale
-            wok[k] = _ONE if ok else _ZERO
+            _put_latlong(env_data, rx[k], ry[k], rz[k], rc[k] * scale, wu, wv, wf, wok, k)
     n_glossy = 0
     if mirror:
         for k in range(n):
@@ -755,43 +761,25 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
             wv[k] = b
     # Level 0 for every lookup, in a loop without branches or calls (a footprint up to one
     # texel, no second level: most mirror and background lookups; -2 ns per lookup against
-    # _pick_level and _mip_fetch for all), then the others again through them. The bilinear
-    # body repeats _mip_fetch's on purpose: with both calling one shared inline helper, the
-    # two compiled differently and the batch lost its bit-identity with env_lookup. When
-    # every lookup is glossy, level 0 is skipped: the fix-up loop does them all.
+    # _pick_level and _mip_fetch for all), then the others again through them.
+    # (_bilinear: see there why _mip_fetch has its own copy.) When every lookup is glossy,
+    # level 0 is skipped: the fix-up loop does them all.
     base = env_info[1, EL_OFFSET]
-    one = np.uint64(1)
-    two = np.uint64(2)
     if n_glossy < n and square:
         # Every sphere-map lookup blends towards the rim mean (a no-op from p = blend_p on,
         # but env_lookup computes it always, and the batch matches it bit for bit).
         rr, rg, rb = _rgb(env_data, ED_RIM)
         for k in range(n):
             i0, i1, j0, j1, fx, fy = _square_texels(ws[k], wt[k], w0, h0)
-            k0 = np.uint64(base + 3 * (w0 * j0 + i0))
-            k1 = np.uint64(base + 3 * (w0 * j0 + i1))
-            k2 = np.uint64(base + 3 * (w0 * j1 + i0))
-            k3 = np.uint64(base + 3 * (w0 * j1 + i1))
-            r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
-                                env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
-            r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
-                                env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
-            cr, cg, cb = _lerp3(r0, g0, b0, r1, g1, b1, fy)
+            cr, cg, cb = _bilinear(env_data, base, w0, i0, i1, j0, j1, fx, fy)
             q = min(wp[k] / env_data[ED_BLEND_P], _ONE)
             out[k, 0], out[k, 1], out[k, 2] = _lerp3(rr, rg, rb, cr, cg, cb,
                                                      q * q * (np.float32(3.0) - _TWO * q))
     elif n_glossy < n:
         for k in range(n):
             i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
-            k0 = np.uint64(base + 3 * (w0 * j0 + i0))
-            k1 = np.uint64(base + 3 * (w0 * j0 + i1))
-            k2 = np.uint64(base + 3 * (w0 * j1 + i0))
-            k3 = np.uint64(base + 3 * (w0 * j1 + i1))
-            r0, g0, b0 = _lerp3(env_data[k0], env_data[k0 + one], env_data[k0 + two],
-                                env_data[k1], env_data[k1 + one], env_data[k1 + two], fx)
-            r1, g1, b1 = _lerp3(env_data[k2], env_data[k2 + one], env_data[k2 + two],
-                                env_data[k3], env_data[k3 + one], env_data[k3 + two], fx)
-            out[k, 0], out[k, 1], out[k, 2] = _lerp3(r0, g0, b0, r1, g1, b1, fy)
+            out[k, 0], out[k, 1], out[k, 2] = _bilinear(env_data, base, w0, i0, i1, j0,
+                                                               j1, fx, fy)
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     for k in range(n):
