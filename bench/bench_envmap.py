@@ -560,7 +560,7 @@ def format_study(res: dict) -> str:
         f"- **Target (<= 15 ns per reflective pixel)**: with {wide} threads (the frame's "
         "shading time, as docs/speed-targets.md measures it) a reflection added "
         f"{min(added.values()):.1f} to {max(added.values()):.1f} ns per reflective pixel "
-        "(every mapping, mirror and glossy); "
+        "(every mapping; mirror, glossy and box-projected); "
         + ("the target is met by every row." if not over else
            "the target is **not met** by " + ", ".join(f"{n} ({added[n]:.1f} ns)" for n in over)
            + ".")
