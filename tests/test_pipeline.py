@@ -197,6 +197,19 @@ def test_showcase_with_vsm_bit_identical_across_threads():
     assert np.isfinite(a.image).all()
 
 
+@pytest.mark.parametrize("name", ["envmap_latlong", "envmap_cube", "envmap_sphere"])
+def test_batched_reflections_bit_identical_across_threads(name):
+    """The row batches of reflections (glossy in envmap_latlong, box-projected in
+    envmap_cube, a sphere map and its background in envmap_sphere) give the same bits on 1
+    and 2 threads: a row's batch does not depend on which thread shades it."""
+    scene = texrender.load_scene(SCENES / f"{name}.toml", {
+        "render.width": 160, "render.height": 90, "render.samples": 2})
+    a = texrender.render(scene, threads=1)
+    b = texrender.render(scene, threads=2)
+    assert a.image.tobytes() == b.image.tobytes()
+    assert np.isfinite(a.image).all()
+
+
 def test_camera_rays_pass_through_projected_points():
     scene = texrender.load_scene(SCENES / "example.toml")
     view = camera_view(scene.camera, 64, 36)
