@@ -897,8 +897,9 @@ def test_batched_mirror_records_equal_env_lookup_of_mirror_cone(env_name, reques
     em.env_lookup_batch_many(env.data, env.info, NO_BOX, rec, True, RAYS,
                              np.zeros((chunks, em.BATCH_WORK, chunk), F32), out, chunk)
     assert_batch_equal(out[~glossy], ref[~glossy], env_name)
-    # Glossy: the same code, inlined into another loop, where LLVM may hoist the division by
-    # the first level's roughness as a reciprocal (arcp): up to 1.2e-5 relative (measured).
+    # Glossy: the same code (_rough_fetch), inlined into another loop, which LLVM orders
+    # differently under our fastmath flags (reassociation, reciprocals): up to 1.2e-5
+    # relative (measured; the cause not pinned down further).
     np.testing.assert_allclose(out[glossy], ref[glossy], rtol=5e-5, atol=1e-6)
     assert np.mean(out[glossy] == ref[glossy]) > 0.5
     assert np.isfinite(out).all()
