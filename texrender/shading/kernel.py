@@ -629,7 +629,8 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     lr += params[T.P_AMBIENT] * ar + er
     lg += params[T.P_AMBIENT + 1] * ag + eg
     lb += params[T.P_AMBIENT + 2] * ab + eb
-    env_data, env_info, env_sh, env_p = env
+    env_sh = env[2]  # the map itself is read by the row's batch (env_lookup_batch)
+    env_p = env[3]
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
