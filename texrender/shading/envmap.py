@@ -660,8 +660,11 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
     LLVM vectorises (8 lookups per AVX2 instruction), instead of one long dependency chain per
     pixel between the rest of the shading; the texel fetches follow in scalar loops.
     ``work`` is (BATCH_WORK, >= n) float32. The same helpers as env_lookup and
-    env_lookup_roughness, so a direction record's result is bit-identical to env_lookup, and
-    a mirror record's to the lookup of mirror_cone's result (tests/test_envmap.py).
+    env_lookup_roughness: in lat-long levels a direction record's result is bit-identical to
+    env_lookup, and a mirror record's to env_lookup of mirror_cone's result. A sphere map's
+    differs by up to 4e-6 relative (the vectorised loop's 1/sqrt is vrsqrtps and a Newton
+    step), a glossy or box-projected record's by up to 1.2e-5 (the same code ordered
+    differently under fastmath); tests/test_envmap.py bounds each.
     """
     wu = work[BW_U, 0:n]
     wv = work[BW_V, 0:n]
@@ -767,7 +770,7 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
     base = env_info[1, EL_OFFSET]
     if n_glossy < n and square:
         # Every sphere-map lookup blends towards the rim mean (a no-op from p = blend_p on,
-        # but env_lookup computes it always, and the batch matches it bit for bit).
+        # but env_lookup computes it always; the batch does the same maths).
         rr, rg, rb = _rgb(env_data, ED_RIM)
         for k in range(n):
             i0, i1, j0, j1, fx, fy = _square_texels(ws[k], wt[k], w0, h0)
@@ -778,8 +781,8 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
     elif n_glossy < n:
         for k in range(n):
             i0, i1, j0, j1, fx, fy = _latlong_texels(wu[k], wv[k], w0, h0)
-            out[k, 0], out[k, 1], out[k, 2] = _bilinear(env_data, base, w0, i0, i1, j0,
-                                                               j1, fx, fy)
+            out[k, 0], out[k, 1], out[k, 2] = _bilinear(env_data, base, w0, i0, i1, j0, j1,
+                                                        fx, fy)
     n_levels = env_info[0, EI_MIP_LEVELS]
     mr, mg, mb = _rgb(env_data, ED_MEAN)
     for k in range(n):
