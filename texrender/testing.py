@@ -107,18 +107,7 @@ def write_float_exr(path, pixels) -> str:
     """Write ``pixels`` ((H, W) or (H, W, C), any numbers) as a float32 EXR, as stored: for
     tests that need an exact input image (textures, environment maps). Returns the path."""
     import numpy as np
-    import OpenImageIO as oiio
 
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
-    if pixels.ndim == 2:
-        pixels = pixels[:, :, None]
-    out = oiio.ImageOutput.create(str(path))
-    if out is None or not out.open(str(path), oiio.ImageSpec(pixels.shape[1], pixels.shape[0],
-                                                             pixels.shape[2], oiio.FLOAT)):
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    try:
-        if not out.write_image(pixels):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-    finally:
-        out.close()
-    return str(path)
+    from texrender.output.writers import write_image
+
+    return str(write_image(path, np.asarray(pixels, dtype=np.float32), format="float"))

@@ -77,16 +77,81 @@ def write_text(path, text: str) -> Path:
     return path
 
 
+def _shaped(path: Path, spec, pixels) -> np.ndarray:
+    """``pixels`` as a contiguous (H, W, C) array that matches ``spec``, or ValueError.
+
+    OIIO's ``write_image`` takes a flat buffer and trusts the spec: a 2-D (H, W) array is
+    scrambled on write (OIIO 3.2 reads it as W rows of H), and a wrong shape would be read
+    with the wrong stride. So a 2-D array becomes one channel when the spec has one, and any
+    other mismatch is refused before the file is opened.
+    """
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 2 and spec.nchannels == 1:
+        pixels = pixels[:, :, None]
+    expected = (spec.height, spec.width, spec.nchannels)
+    if pixels.shape != expected:
+        raise ValueError(f"cannot write {path}: pixels are {pixels.shape}, the image is "
+                         f"{expected} (height, width, channels)")
+    return np.ascontiguousarray(pixels)
+
+
 def _write_image(path: Path, spec, pixels: np.ndarray) -> None:
-    """Write ``pixels`` (H, W, C) to ``path`` with OIIO; ImageError with OIIO's message."""
+    """Write ``pixels`` (H, W, C), or (H, W) for one channel, to ``path`` with OIIO;
+    ValueError if the shape does not match ``spec``, ImageError with OIIO's message."""
+    pixels = _shaped(path, spec, pixels)
+    if path.suffix.lower() == ".png":
+        # Our colour is straight (unassociated) alpha: without this OIIO takes a PNG's colour
+        # as premultiplied and divides it by alpha on write (code 1 at alpha 3 became 85).
+        spec.attribute("oiio:UnassociatedAlpha", 1)
     out = oiio.ImageOutput.create(str(path))
     if out is None:
         raise ImageError(f"cannot write {path}: {oiio.geterror() or 'no writer for this format'}")
     try:
-        if not out.open(str(path), spec) or not out.write_image(np.ascontiguousarray(pixels)):
+        if not out.open(str(path), spec) or not out.write_image(pixels):
             raise ImageError(f"cannot write {path}: {out.geterror() or oiio.geterror()}")
     finally:
         out.close()
+
+
+# The stored numeric type of each ``write_image`` format name.
+IMAGE_FORMATS = {"uint8": oiio.UINT8, "uint16": oiio.UINT16, "half": oiio.HALF,
+                 "float": oiio.FLOAT}
+_DTYPE_FORMATS = {np.dtype(np.uint8): "uint8", np.dtype(np.uint16): "uint16",
+                  np.dtype(np.float16): "half", np.dtype(np.float32): "float"}
+
+
+def write_image(path, pixels, *, format: str | None = None, channelnames=None,
+                attributes=None) -> Path:
+    """Write ``pixels`` ((H, W) for one channel, or (H, W, C)) to ``path`` as they are, atomically.
+
+    ``format`` is the stored type (``uint8``, ``uint16``, ``half``, ``float``); by default the
+    array's own (uint8, uint16, float16, float32). Integer formats store the values OIIO's
+    conversion gives: integer arrays as they are, float arrays in [0, 1] scaled to the full
+    range. No colour conversion. ``attributes`` are written to the header (``compression``,
+    ...). This is the writer for assets and test inputs: every shape is checked against the
+    spec (see :func:`_shaped`).
+    """
+    path = Path(path)
+    pixels = np.asarray(pixels)
+    if pixels.ndim not in (2, 3):
+        raise ValueError(f"cannot write {path}: pixels must be (H, W) or (H, W, C), "
+                         f"got {pixels.shape}")
+    if format is None:
+        format = _DTYPE_FORMATS.get(pixels.dtype)
+        if format is None:
+            raise ValueError(f"cannot write {path}: give a format for {pixels.dtype} pixels")
+    if format not in IMAGE_FORMATS:
+        raise ValueError(f"cannot write {path}: unknown format {format!r}; use one of "
+                         f"{', '.join(IMAGE_FORMATS)}")
+    channels = 1 if pixels.ndim == 2 else pixels.shape[2]
+    spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], channels, IMAGE_FORMATS[format])
+    if channelnames is not None:
+        spec.channelnames = tuple(channelnames)
+    for key, value in (attributes or {}).items():
+        spec.attribute(str(key), value)
+    with atomic_paths([path]) as (temp,):
+        _write_image(temp, spec, pixels)
+    return path
 
 
 def _finite(a: np.ndarray) -> tuple[np.ndarray, int]:
