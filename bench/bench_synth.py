@@ -3,11 +3,10 @@
     .venv/bin/python bench/bench_synth.py                  # everything (about two minutes)
     .venv/bin/python bench/bench_synth.py --quick          # the target case only
     .venv/bin/python bench/bench_synth.py --images out/    # also write the textures made
-    .venv/bin/python bench/bench_synth.py --write-samples  # (re)make scenes/assets/*_64.png
 
-The samples are 64x64 texels: each photo of ``scenes/assets`` (512x512 grey, CC0) box-filtered
-down 4x and its centre cropped, so a brick is ~8x15 texels and fits an 11x11 window. The RGB
-sample stacks the brick, grass and gravel samples as R, G, B.
+The samples are scenes/assets/*_64.png (made by ``scenes/assets/make_samples.py``): 64x64
+texels of each photo, so a brick is ~8x15 texels and fits an 11x11 window. The RGB sample
+stacks the brick, grass and gravel samples as R, G, B.
 
 Each figure is the median of ``--repeats`` runs in one process after a warm-up that loads the
 cached kernels; "cpu" is the process CPU time, which other processes on a shared VM disturb
@@ -37,21 +36,8 @@ from texrender.textures.image_io import load_image  # noqa: E402
 from texrender.textures.synthesis import synthesize, write_texture  # noqa: E402
 
 ASSETS = ROOT / "scenes" / "assets"
-PHOTOS = ("brick", "grass", "gravel")
-FACTOR = 4
-SIDE = 64
-
-
-def make_sample(photo: Path, factor: int = FACTOR, side: int = SIDE) -> np.ndarray:
-    """``photo`` box-filtered down ``factor`` times, centre ``side`` x ``side`` crop, rounded
-    to 8-bit levels (what the PNG holds), float32 (side, side, C)."""
-    pixels = load_image(photo).pixels
-    h, w, c = pixels.shape
-    h, w = h // factor * factor, w // factor * factor
-    small = pixels[:h, :w].reshape(h // factor, factor, w // factor, factor, c).mean(axis=(1, 3))
-    y0, x0 = (small.shape[0] - side) // 2, (small.shape[1] - side) // 2
-    crop = small[y0:y0 + side, x0:x0 + side]
-    return (np.floor(crop * 255.0 + 0.5) / 255.0).astype(np.float32)
+sys.path.insert(0, str(ASSETS))
+from make_samples import PHOTOS, SIDE, make_sample  # noqa: E402
 
 
 def load_samples() -> dict[str, np.ndarray]:
@@ -99,16 +85,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="only the 30 s target case")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--images", type=Path, help="write the synthesized textures here")
-    parser.add_argument("--write-samples", action="store_true",
-                        help=f"write scenes/assets/<photo>_{SIDE}.png and exit")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
-
-    if args.write_samples:
-        for name in PHOTOS:
-            path = write_texture(ASSETS / f"{name}_{SIDE}.png", make_sample(ASSETS / f"{name}.png"))
-            print(f"wrote {path}")
-        return
 
     samples = load_samples()
     threads = set_threads(None)

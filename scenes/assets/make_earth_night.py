@@ -5,10 +5,11 @@ from the ETOPO1 relief map (land is above the Otsu threshold of the elevation hi
 sea level), and cities are procedural clusters of warm light, denser on low coastal land where
 people live, none in deserts too dry to be green in the day map, none on ice.
 
-    .venv/bin/python scenes/assets/make_earth_night.py \\
-        --day ../shared/data/earth_day_2048x1024.jpg --relief ../shared/data/earth_relief_2048x1024.jpg
+    .venv/bin/python scenes/assets/make_earth_night.py [-o DIR]
 
-Deterministic (fixed seed); the output is an 8-bit sRGB PNG, mostly black.
+Its inputs ship beside it: earth_day.jpg and earth_relief.jpg (scenes/assets/SOURCES.md).
+Deterministic (fixed seed); the output is an 8-bit sRGB PNG, mostly black, written through
+texrender's own image writer (which checks the array's shape against the image spec).
 """
 
 from __future__ import annotations
@@ -18,6 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
+
+from texrender.output import write_image
+
+HERE = Path(__file__).resolve().parent
+OUTPUTS = ("earth_night.png",)
 
 
 def read(path: Path) -> np.ndarray:
@@ -75,27 +81,28 @@ def make_night(day: np.ndarray, relief: np.ndarray, seed: int = 7) -> np.ndarray
     return (glow * warm).astype(np.float32)
 
 
-def write_png(path: Path, linear: np.ndarray) -> None:
+def srgb_codes(linear: np.ndarray) -> np.ndarray:
+    """Linear [0, 1] to 8-bit sRGB codes, rounding half up (float64, as the file was made)."""
     srgb = np.where(linear <= 0.0031308, linear * 12.92,
                     1.055 * np.maximum(linear, 0.0031308) ** (1 / 2.4) - 0.055)
-    pixels = np.floor(np.clip(srgb, 0, 1) * 255 + 0.5).astype(np.uint8)
-    out = oiio.ImageOutput.create(str(path))
-    out.open(str(path), oiio.ImageSpec(pixels.shape[1], pixels.shape[0], 3, oiio.UINT8))
-    out.write_image(pixels)
-    out.close()
+    return np.floor(np.clip(srgb, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def main():
-    here = Path(__file__).resolve().parent
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--day", type=Path, default=here / "earth_day.jpg")
-    ap.add_argument("--relief", type=Path, required=True)
-    ap.add_argument("-o", "--output", type=Path, default=here / "earth_night.png")
-    args = ap.parse_args()
-    day = read(args.day)
+def night_codes(day_path: Path, relief_path: Path) -> np.ndarray:
+    """The night map as (H, W, 3) uint8 sRGB codes."""
+    day = read(day_path)
     day = np.where(day <= 0.04045, day / 12.92, ((day + 0.055) / 1.055) ** 2.4)  # sRGB decode
-    write_png(args.output, make_night(day, read(args.relief)))
-    print(f"wrote {args.output}")
+    return srgb_codes(make_night(day, read(relief_path)))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--day", type=Path, default=HERE / "earth_day.jpg")
+    ap.add_argument("--relief", type=Path, default=HERE / "earth_relief.jpg")
+    ap.add_argument("-o", "--output-dir", type=Path, default=HERE)
+    args = ap.parse_args(argv)
+    path = write_image(args.output_dir / OUTPUTS[0], night_codes(args.day, args.relief))
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
