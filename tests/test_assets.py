@@ -122,3 +122,14 @@ def test_write_image_leaves_nothing_on_a_bad_array(tmp_path):
         write_image(tmp_path / "x.png", np.zeros((2, 2), np.int32))
     assert not list(tmp_path.iterdir())
 
+
+def test_gallery_shows_every_scene_with_a_line_on_what_to_see():
+    # docs/gallery.md is what to look at before a golden is regenerated (bench/gallery.py).
+    text = (ROOT / "docs" / "gallery.md").read_text()
+    for scene in sorted((ROOT / "scenes").glob("*.toml")):
+        section = text.split(f"## {scene.stem}\n", 1)
+        assert len(section) == 2, f"docs/gallery.md has no section for {scene.stem}"
+        body = section[1].split("\n## ", 1)[0]
+        assert "no description yet" not in body, scene.stem
+        assert f"(images/gallery/{scene.stem}.png)" in body
+        assert (ROOT / "docs" / "images" / "gallery" / f"{scene.stem}.png").is_file()
