@@ -127,9 +127,14 @@ threads shading the same scene share, so the cache line bounces between cores on
 (``_lights``: 25 increfs and 71 decrefs in its machine code). The arrays are borrowed for the
 call; such a function must not allocate or return an array."""
 
-inline_kernel = numba.njit(inline="always", **_OPTIONS)
-"""Device function inlined at numba-IR level into every caller. For big per-pixel helpers
-that take tuples of arrays: a real call would pass every array struct by value per pixel."""
+inline_kernel = numba.njit(inline="never", forceinline=True, **_OPTIONS)
+"""Device function that LLVM always inlines into its callers (``alwaysinline``). For per-pixel
+helpers that take tuples of arrays: a real call would pass every array struct by value per
+pixel. Inlined by LLVM, not at numba-IR level (``inline="always"``): numba compiles the helper
+once and LLVM copies the optimised body, where IR-level inlining re-typed and re-optimised it at
+every call site and ran the parfor passes over the whole inlined body (S1's first render on an
+empty cache: 190 s with IR-level inlining, 95 s with this, the same images and shade time;
+../shared/NUMBA.md)."""
 
 parallel_kernel = numba.njit(parallel=True, **_OPTIONS)
 """Kernel whose outer loop is a ``numba.prange`` over independent work items."""
