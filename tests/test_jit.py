@@ -1,10 +1,10 @@
 """The numba cache key: which source files can make a cached kernel stale."""
 
-from texrender import jit
+from texrender import jit, kernel_cache
 
 
 def _names():
-    return {str(p.relative_to(jit._PACKAGE_DIR)) for p in jit.kernel_sources()}
+    return {str(p.relative_to(kernel_cache._PACKAGE_DIR)) for p in kernel_cache.kernel_sources()}
 
 
 def test_kernel_files_and_their_constant_modules_are_hashed():
@@ -26,7 +26,7 @@ def test_orchestration_code_does_not_invalidate_the_cache():
 
 
 def test_cache_dir_is_named_after_the_hash():
-    assert jit.CACHE_DIR.name == f"src-{jit._source_hash()}"
+    assert jit.CACHE_DIR.name == f"src-{kernel_cache._source_hash()}"
 
 
 def test_spread_stride_visits_every_block_once_and_spreads_every_run():

@@ -5,12 +5,9 @@ Every kernel in texrender is decorated with :data:`kernel` (serial) or :data:`pa
 
 Caching
 -------
-``cache=True`` everywhere, so a second process starts warm. Numba keys a cached kernel on the
-source of *its own* file only: editing a jitted helper in another module leaves callers stale.
-We therefore point numba's cache at a directory named after a hash of every file a kernel can
-depend on (:func:`kernel_sources`), so any edit to kernel source gives a fresh cache (old ones
-are pruned) while edits to orchestration code keep it. A user who
-sets ``NUMBA_CACHE_DIR`` gets the same scheme below that directory.
+``cache=True`` everywhere, so a second process starts warm, in the directory
+:mod:`texrender.kernel_cache` names after a hash of every kernel source file (numba alone
+would keep callers of an edited helper in another module stale).
 
 fastmath
 --------
@@ -21,96 +18,16 @@ that keep images finite are not compiled away.
 
 from __future__ import annotations
 
-import hashlib
-import os
-import re
-import shutil
-from pathlib import Path
+import time
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
-_KEEP_CACHES = 3  # how many source-hash cache dirs survive pruning
+import numba
 
+from texrender.kernel_cache import CACHE_DIR, ensure_cache_dir
 
-_KERNEL_MARK = re.compile(rb"^@\w*kernel\b", re.M)
-_IMPORT = re.compile(rb"^from (texrender(?:\.\w+)*) import ([\w ,()]+)", re.M)
-
-
-def _module_file(name: str) -> Path | None:
-    rel = Path(*name.split(".")[1:])
-    for cand in (_PACKAGE_DIR / rel.with_suffix(".py"), _PACKAGE_DIR / rel / "__init__.py"):
-        if cand.is_file():
-            return cand
-    return None
-
-
-def _imported_files(src: bytes) -> set[Path]:
-    """Package files named by the top-level ``from texrender.x import y`` lines of ``src``."""
-    out = set()
-    for mod, names in _IMPORT.findall(src):
-        mod = mod.decode()
-        for cand in [mod] + [f"{mod}.{n.strip()}" for n in names.decode().strip("()").split(",")]:
-            f = _module_file(cand.split(" as ")[0].strip())
-            if f is not None:
-                out.add(f)
-    return out
-
-
-def kernel_sources() -> list[Path]:
-    """The files whose content a compiled kernel can depend on.
-
-    Kernel files (a ``@kernel``-style decorator at column 0), plus two levels of the modules
-    they import: a kernel sees its module's globals, which are frozen into the machine code,
-    and those globals may be computed from the next module's. Orchestration code (api,
-    pipeline, scene loading, outputs, CLI) is outside this set, so editing it keeps the cache.
-    """
-    files = {p: p.read_bytes() for p in _PACKAGE_DIR.rglob("*.py")}
-    chosen = {p for p, src in files.items() if _KERNEL_MARK.search(src)}
-    chosen.add(Path(__file__).resolve())
-    frontier = set(chosen)
-    for _ in range(2):
-        frontier = set().union(*(_imported_files(files[p]) for p in frontier if p in files))
-        chosen |= frontier
-    return sorted(chosen)
-
-
-def _source_hash() -> str:
-    h = hashlib.sha1()
-    for path in kernel_sources():
-        h.update(str(path.relative_to(_PACKAGE_DIR)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _cache_root() -> Path:
-    user = os.environ.get("NUMBA_CACHE_DIR")
-    if user:
-        return Path(user)
-    xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(xdg) / "texrender" / "numba"
-
-
-def _prune(root: Path, keep: str) -> None:
-    try:
-        dirs = [d for d in root.iterdir() if d.is_dir() and d.name.startswith("src-")]
-    except OSError:
-        return
-    dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
-    for d in dirs[_KEEP_CACHES:]:
-        if d.name != keep:
-            shutil.rmtree(d, ignore_errors=True)
-
-
-CACHE_DIR = _cache_root() / f"src-{_source_hash()}"
-
-import numba  # noqa: E402  (numba must see the cache dir before any kernel is decorated)
+# numba must see the cache dir before any kernel is decorated.
 
 numba.config.CACHE_DIR = str(CACHE_DIR)
-if not CACHE_DIR.exists():
-    try:
-        CACHE_DIR.mkdir(parents=True, exist_ok=True)
-        _prune(CACHE_DIR.parent, CACHE_DIR.name)
-    except OSError:
-        pass  # numba falls back to not caching; rendering still works
+ensure_cache_dir()
 
 FASTMATH = frozenset({"contract", "afn", "reassoc", "nsz", "arcp"})
 
@@ -151,6 +68,54 @@ is inlined by LLVM and its multiply-adds may be fused after all (measured: raste
 _linear_tile); such code must give the same result fused or not (exact products)."""
 
 prange = numba.prange
+
+
+class CompileTimer:
+    """Seconds numba spends compiling while the context is open (outermost compiles only,
+    so nested helper compiles are not counted twice), and how many functions it compiled.
+    Loading a kernel from the disk cache is not a compile and is not counted."""
+
+    def __init__(self, on_compile=None):
+        self.seconds = 0.0
+        self.functions = 0
+        self._depth = 0
+        self._start = 0.0
+        self._first = None  # when the first compile started
+        # on_compile(functions so far, seconds since the first compile, function name)
+        self.on_compile = on_compile
+
+    def __enter__(self):
+        from numba.core import event
+
+        timer = self
+
+        class _Listener(event.Listener):
+            def on_start(self, e):
+                now = time.perf_counter()
+                if timer._depth == 0:
+                    timer._start = now
+                if timer._first is None:
+                    timer._first = now
+                timer._depth += 1
+                timer.functions += 1
+                if timer.on_compile is not None:
+                    timer.on_compile(timer.functions, now - timer._first,
+                                     e.data["dispatcher"].py_func.__name__)
+
+            def on_end(self, e):
+                timer._depth -= 1
+                if timer._depth == 0:
+                    timer.seconds += time.perf_counter() - timer._start
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc):
+        from numba.core import event
+
+        event.unregister("numba:compile", self._listener)
+        return False
 
 
 def set_threads(n: int | None) -> int:
