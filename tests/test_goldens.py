@@ -6,8 +6,10 @@ their paths printed. `pytest --update-golden` (or `texrender golden update`) reg
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from texrender.features import VARIANT_ENV
 from texrender.goldens import (compare_with_golden, golden_path, load_settings,
                                render_for_golden, settings_for, update_golden)
 from texrender.testing import assert_images_close
@@ -18,7 +20,8 @@ GOLDEN = ROOT / "golden"
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])
-def test_golden_scene_matches_reference(scene, request, tmp_path):
+def test_golden_scene_matches_reference(scene, request, tmp_path, exact_variants, monkeypatch):
+    # The scene's own kernel variant (exact_variants), as a user renders it.
     if request.config.getoption("--update-golden"):
         path, before = update_golden(scene, GOLDEN)
         print(f"updated {path}")
@@ -29,9 +32,21 @@ def test_golden_scene_matches_reference(scene, request, tmp_path):
     settings = settings_for(scene, GOLDEN)
     assert settings.why, f"golden/goldens.toml gives no reason for {scene.stem}'s tolerances"
     test = tmp_path / ref.name
-    render_for_golden(scene, settings).save(test)
+    exact = render_for_golden(scene, settings)
+    exact.save(test)
     assert_images_close(test, ref, fail=settings.fail, failpercent=settings.failpercent,
                         hardfail=settings.hardfail, name=f"golden-{scene.stem}")
+    # The all-features kernel the rest of the suite uses gives the same image bit for bit
+    # (issue #19: variants of one feature set render identically).
+    monkeypatch.setenv(VARIANT_ENV, "full")
+    full = render_for_golden(scene, settings)
+    assert np.array_equal(full.image, exact.image)
+    assert np.array_equal(full.alpha, exact.alpha)
+    for name, value in exact.aovs.items():
+        pairs = value.items() if isinstance(value, dict) else [(name, value)]
+        for key, plane in pairs:
+            other = full.aovs[name][key] if isinstance(value, dict) else full.aovs[name]
+            assert np.array_equal(other, plane), key
 
 
 def test_golden_every_scene_has_settings_and_nothing_stale():

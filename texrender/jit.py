@@ -126,24 +126,4 @@ def set_threads(n: int | None) -> int:
 
 
 ROW_BLOCK = 8
-"""Rows per block of a parallel image loop that hands out blocks in spread_stride order."""
-
-
-@kernel
-def spread_stride(n):
-    """A stride s coprime with n near n / phi (the golden ratio), for a parallel loop over n
-    blocks that visits block ``(i * s) % n`` at iteration i: every block once, and any run
-    of consecutive iterations lands on blocks spread over all of 0..n-1 (a Weyl sequence).
-    numba's prange gives each thread a contiguous run, so in block order one thread got the
-    sky and the other the floor; in this order each gets a share of both."""
-    if n <= 2:
-        return 1
-    s = max(int(n * 0.6180339887498949), 1)
-    while True:
-        a = s
-        b = n
-        while b != 0:
-            a, b = b, a % b
-        if a == 1:
-            return s
-        s += 1
+"""Rows per block of an image loop that hands out blocks to worker threads round-robin."""

@@ -14,14 +14,16 @@ import numpy as np
 from texrender.camera import camera_view
 from texrender.errors import SceneError
 from texrender.geometry import build_scene_geometry
-from texrender.jit import set_threads
+from texrender.jit import CompileTimer, set_threads
+from texrender.kernel_cache import mark_compiled
 from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
-from texrender.shading.kernel import shade_kernel
+from texrender.features import kernel_variant
+from texrender.shading.kernel import check_variant, shade_image
 from texrender.textures import load_scene_textures
 
 
@@ -42,7 +44,7 @@ class _Timer:
 
 
 def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> tuple:
-    """shade_kernel's scratch (see its docstring): per row, accumulators and a BVH stack; per
+    """shade_rows' scratch (see its docstring): per row, accumulators and a BVH stack; per
     thread, the row's deferred environment lookups (at most one mirror per pixel sample and
     one background per pixel)."""
     threads = numba.config.NUMBA_NUM_THREADS  # indexed by numba.get_thread_id()
@@ -84,8 +86,25 @@ def _check_uv_sets(scene: Scene, geom) -> None:
                                  file=scene.path, key=f"materials.{material.name}.{suffix}")
 
 
-def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
-    """Render ``scene`` following ``plan``; returns (beauty, alpha, aovs, stats)."""
+def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_compile=None):
+    """Render ``scene`` following ``plan``; returns a RenderResult.
+
+    ``stats["compile"]`` says how long numba compiled kernels during this render (0 when they
+    all came from the disk cache); a render that succeeds marks the plan's kernel groups as
+    compiled on this machine (kernel_cache), which ``texrender plan`` and the CLI report.
+    ``on_compile(functions, seconds, name)`` is called as numba starts compiling each
+    function (a live status for the first render on a machine).
+    """
+    with CompileTimer(on_compile) as compiled:
+        result = _run(scene, plan, threads, progress)
+    result.stats["compile"] = {"seconds": round(compiled.seconds, 3),
+                               "functions": compiled.functions}
+    for name, _ in plan.kernels():
+        mark_compiled(name)
+    return result
+
+
+def _run(scene: Scene, plan: Plan, threads: int | None, progress):
     from texrender.api import RenderResult
 
     threads_used = set_threads(threads)
@@ -124,13 +143,14 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
         vis = rasterize(geom.positions, geom.indices, view.clip_from_world, width, height,
                         samples, tri_cull)
 
+    features = plan.features
     receivers = None
-    if any(l.shadow.technique != "none" for l in scene.lights):
+    if features.shadow_techniques:
         with timer("receivers"):
             receivers = shadows.find_receivers(scene.lights, vis.depth, view.clip_from_world)
     setup = shadows.setup_shadows(scene, geom, receivers, "light_depth" in plan.aovs, timer)
     bvh = None
-    if any(l.shadow.technique == "raytraced" for l in scene.lights) and geom.triangle_count:
+    if "raytraced" in features.shadow_techniques and geom.triangle_count:
         from texrender.geometry.bvh import build_bvh
 
         with timer("bvh"):
@@ -150,16 +170,15 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
     if "environment" in plan.pass_names:
         from texrender.shading.envmap import build_envmap
 
-        from texrender.plan import glossy_materials
         from texrender.textures.envmaps import DEFAULT_ROUGHNESS_LEVELS
 
         e = scene.environment
-        # Roughness levels are prefiltered only for a scene with a glossy material.
-        glossy = glossy_materials(scene, {o.material for o in scene.objects})
         with timer("environment"):
+            # Roughness levels are prefiltered only for a scene with a glossy material.
             envmap = build_envmap(str(e.file), e.mapping, rotate=e.rotate,
                                   intensity=e.intensity,
-                                  roughness_levels=DEFAULT_ROUGHNESS_LEVELS if glossy else (),
+                                  roughness_levels=(DEFAULT_ROUGHNESS_LEVELS if features.glossy
+                                                    else ()),
                                   camera_from_world=(view.camera_from_world
                                                      if e.mapping == "sphere" else None),
                                   file=scene.path, key="environment")
@@ -181,16 +200,18 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None):
         alpha = np.empty((height, width), dtype=np.float32)
         aov = _aov_buffers(plan)
         tri_material = geom.tri_material if geom.triangle_count else np.zeros(1, np.int32)
-        shade_kernel(vis.ids, sample_offsets(samples), view.rays,
-                     (geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
-                      geom.tangents),
-                     mats, lights, (texture_table.data, texture_table.info), params,
-                     (setup.maps, setup.table) + bvh_arrays + (ray_eps,), env, flags,
-                     (beauty, alpha, aov["depth"], aov["normal"], aov["uv"], aov["albedo"],
-                      aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
-                      aov["normal_geometric"], aov["tangent"], aov["height"],
-                      aov["normal_perturbed"], aov["reflection"]),
-                     _shade_scratch(height, width, samples, len(scene.lights)))
+        check_variant(features.shade_variant(), mats, setup.table, env[3], flags)
+        shade_image(vis.ids, sample_offsets(samples), view.rays,
+                    (geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
+                     geom.tangents),
+                    mats, lights, (texture_table.data, texture_table.info), params,
+                    (setup.maps, setup.table) + bvh_arrays + (ray_eps,), env, flags,
+                    (beauty, alpha, aov["depth"], aov["normal"], aov["uv"], aov["albedo"],
+                     aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
+                     aov["normal_geometric"], aov["tangent"], aov["height"],
+                     aov["normal_perturbed"], aov["reflection"]),
+                    _shade_scratch(height, width, samples, len(scene.lights)),
+                    kernel_variant(features), threads_used)
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:

@@ -18,6 +18,7 @@ import json
 from dataclasses import asdict, dataclass, field
 
 from texrender.errors import ResourceLimitError
+from texrender.features import Features, scene_features
 from texrender.scene.loader import material_texture_refs
 from texrender.scene.model import Scene
 from texrender.shading.shadows import map_bytes
@@ -68,6 +69,8 @@ class Plan:
     buffers: tuple[BufferPlan, ...]
     warnings: tuple[str, ...] = field(default=())
     tessellation: tuple[TessellationPlan, ...] = field(default=())
+    # Every effect the render uses; the pipeline picks its kernel variants from this alone.
+    features: Features = field(default_factory=Features)
 
     @property
     def pass_names(self) -> tuple[str, ...]:
@@ -79,8 +82,29 @@ class Plan:
     def tessellation_bytes(self) -> int:
         return sum(t.bytes for t in self.tessellation)
 
+    def kernels(self) -> tuple[tuple[str, str], ...]:
+        """(cache marker, description) of each kernel group the render uses: the pipeline's
+        shared kernels and the shading variant of the feature set."""
+        from texrender.features import kernel_variant
+
+        variant = kernel_variant(self.features)
+        return (("pipeline", "raster, shadow and texture kernels"),
+                (variant.key(), variant.label()))
+
+    def kernels_to_compile(self) -> tuple[str, ...]:
+        """Descriptions of the kernel groups this machine has not compiled yet."""
+        from texrender.kernel_cache import is_compiled
+
+        return tuple(label for name, label in self.kernels() if not is_compiled(name))
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        from texrender.kernel_cache import is_compiled
+
+        out = asdict(self)
+        out["features"] = self.features.to_dict()
+        out["kernels"] = [{"name": label, "compiled": is_compiled(name)}
+                          for name, label in self.kernels()]
+        return out
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
@@ -95,6 +119,14 @@ class Plan:
         lines.append(f"textures  {', '.join(self.textures) or '(none)'}")
         lines.append(f"lights    {', '.join(self.lights) or '(none)'}")
         lines.append(f"aovs      {', '.join(self.aovs) or '(none)'}")
+        lines.append("features")
+        lines.extend(f"  {line}" for line in self.features.describe() or ["(none)"])
+        lines.append("kernels")
+        missing = self.kernels_to_compile()
+        for _, label in self.kernels():
+            status = ("not compiled on this machine yet: the first render compiles it"
+                      if label in missing else "compiled on this machine")
+            lines.append(f"  {label}  ({status})")
         lines.append("buffers")
         for b in self.buffers:
             shape = " x ".join(str(s) for s in b.shape)
@@ -229,7 +261,8 @@ def make_plan(scene: Scene) -> Plan:
     env = scene.environment
     reflective = [m for m in used_materials
                   if m in scene.materials and scene.materials[m].reflect is not None]
-    if env is not None and (env.visible or env.ambient > 0 or reflective):
+    env_used = env is not None and bool(env.visible or env.ambient > 0 or reflective)
+    if env_used:
         uses = [u for u, on in (("background", env.visible), ("ambient", env.ambient > 0),
                                 (f"reflections ({', '.join(reflective)})", bool(reflective)))
                 if on]
@@ -261,7 +294,8 @@ def make_plan(scene: Scene) -> Plan:
     return Plan(width=w, height=h, samples=s, passes=tuple(passes), objects=objects,
                 materials=tuple(used_materials), textures=tuple(textures), lights=lights,
                 aovs=tuple(r.aovs), buffers=tuple(buffers), warnings=tuple(warnings),
-                tessellation=tuple(tessellation))
+                tessellation=tuple(tessellation),
+                features=scene_features(scene, used_materials, textures, env_used))
 
 
 def glossy_materials(scene, used_materials) -> list[str]:

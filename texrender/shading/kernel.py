@@ -16,10 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id
 
-from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel,
-                           parallel_device_kernel, prange, spread_stride)
+from texrender.jit import ROW_BLOCK, device_kernel, inline_kernel, kernel
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -29,6 +27,20 @@ from texrender.shading.envmap import (BOX_SIZE, BR_CONE, BR_DN_X, BR_DN_Y, BR_P,
 from texrender.shading.shadow_lookup import map_visibility, ortho_pcf_proven
 from texrender.textures.sampling import mip_level, sample
 from texrender.textures.table import TEX_HEIGHT, TEX_WIDTH
+
+# The variant switches as shade_rows takes them, in ShadeVariant's field order.
+SWITCH_ARGS = (("shadow_maps", "f_maps"), ("local_maps", "f_lmaps"), ("pcss", "f_pcss"),
+               ("vsm", "f_vsm"), ("raytraced", "f_rt"), ("albedo_texture", "f_alb"),
+               ("slot_textures", "f_slot"), ("layers", "f_layers"), ("normal_map", "f_nmap"),
+               ("bump", "f_bump"), ("displacement", "f_disp"), ("environment", "f_env"),
+               ("env_background", "f_bg"), ("reflection", "f_refl"))
+
+
+def variant_args(variant) -> tuple:
+    """shade_rows' trailing switch arguments for a ShadeVariant: True where a switch is on,
+    None where it is off (numba prunes ``if f is not None`` blocks on a None argument)."""
+    return tuple(True if getattr(variant, name) else None for name, _ in SWITCH_ARGS)
+
 
 _INV_PI = np.float32(1.0 / math.pi)
 _MIN_DIST2 = 1e-12  # squared distance floor for point lights: a light on the surface stays finite
@@ -99,8 +111,9 @@ def _normalize(x, y, z, fx, fy, fz):
 
 @device_kernel
 def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, shininess,
-            day_night, night_r, night_g, night_b, overlap, night_gain, shadow, qx, qy, qz,
-            gx, gy, gz, want_shadow, shadow_acc, test_acc, w, bumped):
+            day_night, night_r, night_g, night_b, overlap, night_gain, shadow, qx, qy, qz, gx, gy,
+            gz, want_shadow, shadow_acc, test_acc, w, bumped, f_maps, f_lmaps, f_pcss, f_vsm,
+            f_rt):
     """Reflected radiance from all lights at a point with shading normal n and view vector v.
 
     With ``day_night`` the first light's diffuse term is the classic day/night blend of the
@@ -109,6 +122,11 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
     (the shading normal, facing the viewer). Each light's irradiance is scaled by
     its shadow visibility; with ``want_shadow`` the visibilities (weighted by ``w``) go into
     ``shadow_acc[light]`` and the first mapped light's shadow-test colour into ``test_acc``.
+
+    ``f_*`` are the kernel variant's switches (:class:`texrender.features.ShadeVariant`): None
+    removes a block before numba types it, so its callees are not even compiled; True keeps
+    it. ``f_maps``: shadow-map lookups (``f_lmaps``, ``f_pcss``, ``f_vsm``: perspective and
+    cube maps, PCSS, VSM), ``f_rt``: ray-traced shadows.
     """
     maps, table, bvh_nodes, bvh_links, bvh_tris, stack, ray_eps = shadow
     first_map = True
@@ -148,8 +166,11 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
                     f = (cos_a - c0) / (c1 - c0)
                     irr *= f * f * (np.float32(3.0) - np.float32(2.0) * f)  # smoothstep
         ndl = nx * lx + ny * ly + nz * lz
-        if table[i, SH.SH_ACTIVE] != 0.0 and (ndl > np.float32(0.0) or want_shadow
-                                              or (day_night and i == 0)):
+        dn_light = day_night and i == 0  # this light drives the day/night blend
+        active = False  # this light casts shadows (a variant without shadows has none)
+        if f_maps is not None or f_rt is not None:
+            active = table[i, SH.SH_ACTIVE] != 0.0
+        if active and (ndl > np.float32(0.0) or want_shadow or dn_light):
             vis = np.float32(0.0)
             code = 3  # facing away from the light
             cos_g = gx * lx + gy * ly + gz * lz
@@ -157,13 +178,17 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
                 lpx = np.float64(lights[i, T.L_POSITION])
                 lpy = np.float64(lights[i, T.L_POSITION + 1])
                 lpz = np.float64(lights[i, T.L_POSITION + 2])
-                if table[i, SH.SH_TECH] == SH.TECH_RAYTRACED:
-                    vis = _ray_visibility(bvh_nodes, bvh_links, bvh_tris, stack, table, i,
-                                          kind == T.LIGHT_DIRECTIONAL, qx, qy, qz, gx, gy, gz,
-                                          np.float64(lx), np.float64(ly), np.float64(lz),
-                                          lpx, lpy, lpz, ray_eps)
+                traced = False
+                if f_rt is not None:
+                    traced = table[i, SH.SH_TECH] == SH.TECH_RAYTRACED
+                if traced:
+                    if f_rt is not None:  # (repeated so that numba prunes the call)
+                        vis = _ray_visibility(bvh_nodes, bvh_links, bvh_tris, stack, table, i,
+                                              kind == T.LIGHT_DIRECTIONAL, qx, qy, qz, gx, gy,
+                                              gz, np.float64(lx), np.float64(ly),
+                                              np.float64(lz), lpx, lpy, lpz, ray_eps)
                     code = 0 if vis > np.float32(0.0) else 1
-                else:
+                elif f_maps is not None:
                     vis = np.float32(-1.0)
                     if not want_shadow:  # (the shadow-test AOV wants map_visibility's code)
                         vis = np.float32(ortho_pcf_proven(maps, table, i, qx, qy, qz, gx, gy,
@@ -171,7 +196,8 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
                     if vis < np.float32(0.0):
                         vis, code = map_visibility(maps, table, i, qx, qy, qz, gx, gy, gz,
                                                    np.float64(lx), np.float64(ly),
-                                                   np.float64(lz), lpx, lpy, lpz, want_shadow)
+                                                   np.float64(lz), lpx, lpy, lpz, want_shadow,
+                                                   f_lmaps, f_pcss, f_vsm)
             irr *= vis
             if want_shadow:
                 shadow_acc[i] += w * vis
@@ -197,7 +223,7 @@ def _lights(lights, px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab, sr, sg, sb, 
         er = irr * lights[i, T.L_RADIANCE]
         eg = irr * lights[i, T.L_RADIANCE + 1]
         eb = irr * lights[i, T.L_RADIANCE + 2]
-        if day_night and i == 0:
+        if dn_light:
             r += _day_night(ar, er, ndl, night_r, overlap, night_gain)
             g += _day_night(ag, eg, ndl, night_g, overlap, night_gain)
             b += _day_night(ab, eb, ndl, night_b, overlap, night_gain)
@@ -326,13 +352,16 @@ def _lookup(tex_data, tex_info, bind_i, bind_f, k, uvs, i0, i1, i2, b1, b2,
 
 @inline_kernel
 def _slot_colour(mat_f, mat_i, m, col, slot, tex_data, tex_info, bind_i, bind_f, uvs, i0, i1,
-                 i2, b1, b2, db1dx, db2dx, db1dy, db2dy):
-    """A material slot's RGB: its constant, times its texture where one is bound."""
+                 i2, b1, b2, db1dx, db2dx, db1dy, db2dy, f_slot):
+    """A material slot's RGB: its constant, times its texture where one is bound (``f_slot``
+    None: no material of the scene binds one, and the lookup is not compiled)."""
     r = mat_f[m, col]
     g = mat_f[m, col + 1]
     b = mat_f[m, col + 2]
-    k = mat_i[m, slot]
-    if k >= 0:
+    k = -1
+    if f_slot is not None:
+        k = mat_i[m, slot]
+    if k >= 0 and f_slot is not None:
         cr, cg, cb, _ = _lookup(tex_data, tex_info, bind_i, bind_f, k, uvs, i0, i1, i2, b1, b2,
                                 db1dx, db2dx, db1dy, db2dy)
         r *= cr
@@ -350,9 +379,13 @@ def _normal_change(normals, i0, i1, i2, db1, db2, side):
 
 
 @inline_kernel
-def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_shadow,
-              shadow_acc, test_acc, w, extra, extra_acc, env, rec, col):
-    """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo."""
+def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_shadow, shadow_acc,
+              test_acc, w, extra, extra_acc, env, rec, col, f_maps, f_lmaps, f_pcss, f_vsm, f_rt,
+              f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env, f_refl):
+    """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo.
+
+    ``f_*`` are the variant's switches (:class:`texrender.features.ShadeVariant`, None = off;
+    see _lights): a block whose switch is None is removed before numba types it."""
     positions, normals, uvs, indices, tri_material, tangents = geom
     mat_f, mat_i, bind_i, bind_f = mats
     tex_data, tex_info = tex
@@ -473,8 +506,10 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     m = tri_material[tri]
     bumped = False
     height = 0.0
-    k = mat_i[m, T.MATI_NORMAL_MAP]
-    if k >= 0:
+    k = -1
+    if f_nmap is not None:
+        k = mat_i[m, T.MATI_NORMAL_MAP]
+    if k >= 0 and f_nmap is not None:
         cr, cg, cb, _ = _lookup(tex_data, tex_info, bind_i, bind_f, k, uvs, i0, i1, i2, b1, b2,
                                 db1dx, db2dx, db1dy, db2dy)
         strength = mat_f[m, T.MAT_NORMAL_STRENGTH]
@@ -490,8 +525,13 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                     mx * tay + my * bby + mz * ny,
                                     mx * taz + my * bbz + mz * nz, nx, ny, nz)
             bumped = True
-    k = mat_i[m, T.MATI_BUMP]
-    if k >= 0:
+    k = -1
+    if f_bump is not None:
+        k = mat_i[m, T.MATI_BUMP]
+    kd = -1
+    if f_disp is not None:
+        kd = mat_i[m, T.MATI_DISPLACEMENT]
+    if k >= 0 and f_bump is not None:
         tu, tv, dudx, dudy, dvdx, dvdy = _binding_uv(bind_i, bind_f, k, uvs, i0, i1, i2, b1,
                                                      b2, db1dx, db2dx, db1dy, db2dy)
         t_b = bind_i[k, T.B_TEXTURE]
@@ -517,8 +557,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
                                 nz - grad_u * taz - grad_v * bbz, nx, ny, nz)
         height = scale * h0
         bumped = True
-    elif mat_i[m, T.MATI_DISPLACEMENT] >= 0:
-        kd = mat_i[m, T.MATI_DISPLACEMENT]
+    elif kd >= 0 and f_disp is not None:
         hd = _lookup(tex_data, tex_info, bind_i, bind_f, kd, uvs, i0, i1, i2, b1, b2,
                      db1dx, db2dx, db1dy, db2dy)[0]
         height = mat_f[m, T.MAT_DISP_SCALE] * (hd - mat_f[m, T.MAT_DISP_MIDLEVEL])
@@ -560,8 +599,10 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     ag = mat_f[m, T.MAT_ALBEDO + 1]
     ab = mat_f[m, T.MAT_ALBEDO + 2]
     level = np.float32(0.0)
-    k = mat_i[m, T.MATI_ALBEDO]
-    if k >= 0:
+    k = -1
+    if f_alb is not None:
+        k = mat_i[m, T.MATI_ALBEDO]
+    if k >= 0 and f_alb is not None:
         tu, tv, dudx, dudy, dvdx, dvdy = _binding_uv(bind_i, bind_f, k, uvs, i0, i1, i2, b1,
                                                      b2, db1dx, db2dx, db1dy, db2dy)
         t_alb = bind_i[k, T.B_TEXTURE]
@@ -577,55 +618,56 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     night_b = np.float32(0.0)
     overlap = np.float32(0.0)
     night_gain = np.float32(0.0)
-    first = mat_i[m, T.MATI_LAYER_FIRST]
-    for k in range(first, first + mat_i[m, T.MATI_LAYER_COUNT]):
-        lr_, lg_, lb_, _ = _lookup(tex_data, tex_info, bind_i, bind_f, k, uvs, i0, i1, i2, b1,
-                                   b2, db1dx, db2dx, db1dy, db2dy)
-        f = bind_f[k, T.B_FACTOR]
-        mode = bind_i[k, T.B_BLEND]
-        if mode == T.BLEND_MIX:
-            mk = bind_i[k, T.B_MASK]
-            if mk >= 0:
-                f *= _lookup(tex_data, tex_info, bind_i, bind_f, mk, uvs, i0, i1, i2, b1, b2,
-                             db1dx, db2dx, db1dy, db2dy)[0]
-            ar += (lr_ - ar) * f
-            ag += (lg_ - ag) * f
-            ab += (lb_ - ab) * f
-        elif mode == T.BLEND_MULTIPLY:
-            ar += (ar * lr_ - ar) * f
-            ag += (ag * lg_ - ag) * f
-            ab += (ab * lb_ - ab) * f
-        elif mode == T.BLEND_ADD:
-            ar += lr_ * f
-            ag += lg_ * f
-            ab += lb_ * f
-        elif mode == T.BLEND_SCREEN:
-            one = np.float32(1.0)
-            ar += (one - (one - ar) * (one - lr_) - ar) * f
-            ag += (one - (one - ag) * (one - lg_) - ag) * f
-            ab += (one - (one - ab) * (one - lb_) - ab) * f
-        else:  # day_night: this layer is the night side, lit by the first light
-            day_night = True
-            night_r = lr_ * f
-            night_g = lg_ * f
-            night_b = lb_ * f
-            overlap = bind_f[k, T.B_OVERLAP]
-            night_gain = bind_f[k, T.B_NIGHT_GAIN]
+    if f_layers is not None:
+        first = mat_i[m, T.MATI_LAYER_FIRST]
+        for k in range(first, first + mat_i[m, T.MATI_LAYER_COUNT]):
+            lr_, lg_, lb_, _ = _lookup(tex_data, tex_info, bind_i, bind_f, k, uvs, i0, i1, i2, b1,
+                                       b2, db1dx, db2dx, db1dy, db2dy)
+            f = bind_f[k, T.B_FACTOR]
+            mode = bind_i[k, T.B_BLEND]
+            if mode == T.BLEND_MIX:
+                mk = bind_i[k, T.B_MASK]
+                if mk >= 0:
+                    f *= _lookup(tex_data, tex_info, bind_i, bind_f, mk, uvs, i0, i1, i2, b1, b2,
+                                 db1dx, db2dx, db1dy, db2dy)[0]
+                ar += (lr_ - ar) * f
+                ag += (lg_ - ag) * f
+                ab += (lb_ - ab) * f
+            elif mode == T.BLEND_MULTIPLY:
+                ar += (ar * lr_ - ar) * f
+                ag += (ag * lg_ - ag) * f
+                ab += (ab * lb_ - ab) * f
+            elif mode == T.BLEND_ADD:
+                ar += lr_ * f
+                ag += lg_ * f
+                ab += lb_ * f
+            elif mode == T.BLEND_SCREEN:
+                one = np.float32(1.0)
+                ar += (one - (one - ar) * (one - lr_) - ar) * f
+                ag += (one - (one - ag) * (one - lg_) - ag) * f
+                ab += (one - (one - ab) * (one - lb_) - ab) * f
+            else:  # day_night: this layer is the night side, lit by the first light
+                day_night = True
+                night_r = lr_ * f
+                night_g = lg_ * f
+                night_b = lb_ * f
+                overlap = bind_f[k, T.B_OVERLAP]
+                night_gain = bind_f[k, T.B_NIGHT_GAIN]
     sr, sg, sb = _slot_colour(mat_f, mat_i, m, T.MAT_SPECULAR, T.MATI_SPECULAR, tex_data,
                               tex_info, bind_i, bind_f, uvs, i0, i1, i2, b1, b2, db1dx, db2dx,
-                              db1dy, db2dy)
+                              db1dy, db2dy, f_slot)
     er, eg, eb = _slot_colour(mat_f, mat_i, m, T.MAT_EMISSION, T.MATI_EMISSION, tex_data,
                               tex_info, bind_i, bind_f, uvs, i0, i1, i2, b1, b2, db1dx, db2dx,
-                              db1dy, db2dy)
+                              db1dy, db2dy, f_slot)
 
     nxf = np.float32(nx)
     nyf = np.float32(ny)
     nzf = np.float32(nz)
-    lr, lg, lb = _lights(lights, px, py, pz, nxf, nyf, nzf,
-                         np.float32(vx), np.float32(vy), np.float32(vz), ar, ag, ab,
-                         sr, sg, sb, mat_f[m, T.MAT_SHININESS], day_night, night_r, night_g,
-                         night_b, overlap, night_gain, shadow, rx, ry, rz, sx0, sy0, sz0,
-                         want_shadow, shadow_acc, test_acc, w, bumped)
+    lr, lg, lb = _lights(lights, px, py, pz, nxf, nyf, nzf, np.float32(vx), np.float32(vy),
+                         np.float32(vz), ar, ag, ab, sr, sg, sb, mat_f[m, T.MAT_SHININESS],
+                         day_night, night_r, night_g, night_b, overlap, night_gain, shadow, rx, ry,
+                         rz, sx0, sy0, sz0, want_shadow, shadow_acc, test_acc, w, bumped, f_maps,
+                         f_lmaps, f_pcss, f_vsm, f_rt)
     lr += params[T.P_AMBIENT] * ar + er
     lg += params[T.P_AMBIENT + 1] * ag + eg
     lb += params[T.P_AMBIENT + 2] * ab + eb
@@ -639,14 +681,17 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     if extra:
         # r = 2(n.v)n - v: the reflection AOV shows it with or without an environment.
         rx_, ry_, rz_ = reflect(nx, ny, nz, vx, vy, vz)
-    if env_p[T.E_ACTIVE] != 0.0:
+    env_on = False
+    if f_env is not None:
+        env_on = env_p[T.E_ACTIVE] != 0.0
+    if env_on:
         if env_p[T.E_AMBIENT] > 0.0:
             ir, ig, ib = sh_irradiance(env_sh, nxf, nyf, nzf)
             k_amb = env_p[T.E_AMBIENT] * _INV_PI
             lr += k_amb * ar * ir
             lg += k_amb * ag * ig
             lb += k_amb * ab * ib
-        if strength > 0.0:
+        if f_refl is not None and strength > 0.0:
             # The reflection cone of the pixel: Igehy's differential of r from the change of
             # the (interpolated) normal and of the view vector one pixel over (mirror_cone).
             # float32: the cone only picks MIP levels, where a relative error of 1e-6 moves a
@@ -695,10 +740,17 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
             np.float32(u1), np.float32(v1), level, d_f)
 
 
-@parallel_device_kernel
-def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags,
-                 out, scratch):
+@device_kernel
+def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex, params, shadow,
+               env, flags, out, scratch, f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot,
+               f_layers, f_nmap, f_bump, f_disp, f_env, f_bg, f_refl):
     """Shade the visibility buffer ``ids`` (H, W, S) into the buffers of ``out``.
+
+    The trailing ``f_*`` arguments are the kernel variant (:func:`variant_args` of a
+    :class:`texrender.features.ShadeVariant`, in its field order): each is True or None, and a
+    None switch removes its block before numba types it. So each variant is its own compiled
+    specialisation (cached on disk per variant), and a scene compiles, loads and branches over
+    only the effects it uses. A scene must not use an effect its variant leaves out.
 
     out = (beauty (H,W,3), alpha (H,W), depth (H,W), normal (H,W,3), uv (H,W,2),
     albedo (H,W,3), uv1 (H,W,2), mip_level (H,W)); AOV buffers not requested in ``flags`` may
@@ -714,16 +766,104 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     mirror records of each sample in columns 0 .., the background's direction records, one
     per pixel, from column W * S), int32 (T, N) their pixel columns, float32
     (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1).
-    Compiled without reference counting (jit.parallel_device_kernel): numba would otherwise
-    incref and decref, atomically, each of the ~25 arrays every shaded fragment passes to
-    _fragment.
+    This call shades the row blocks ``first, first + step, ...`` on worker ``thread`` (its
+    environment scratch): :func:`shade_image` runs one call per thread. Compiled without
+    reference counting (jit.device_kernel): numba would otherwise incref and decref,
+    atomically, each of the ~25 arrays every shaded fragment passes to _fragment.
     """
+    height = ids.shape[0]
+    # Rows go to threads in blocks of ROW_BLOCK, block b to worker b % step: the frame is
+    # often sky above floor, and contiguous halves left one thread idle while the other shaded
+    # the floor (example scene: 1.2x on two threads). Rows are independent, so the image does
+    # not depend on the split.
+    n_blocks = (height + ROW_BLOCK - 1) // ROW_BLOCK
+    for block in range(first, n_blocks, step):
+        for y in range(block * ROW_BLOCK, min(height, (block + 1) * ROW_BLOCK)):
+            _shade_row(y, thread, ids, offsets, rays, geom, mats, lights, tex, params, shadow, env,
+                       flags, out, scratch, f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot,
+                       f_layers, f_nmap, f_bump, f_disp, f_env, f_bg, f_refl)
+
+
+def required_switches(mats, shadow_table, env_params, flags) -> set[str]:
+    """The ShadeVariant switches the kernel's own input tables need, read from the tables
+    (not from the scene or the plan): a second derivation that :func:`shade_image` checks
+    the variant against, so a feature the plan missed fails loudly instead of being pruned."""
+    mat_f, mat_i = mats[0], mats[1]
+    tech = shadow_table[:, SH.SH_TECH]
+    maps = (tech >= SH.TECH_HARD) & (tech <= SH.TECH_VSM)
+    env_on = env_params[T.E_ACTIVE] != 0.0
+    need = {
+        "shadow_maps": bool(maps.any()),
+        "local_maps": bool((maps & (shadow_table[:, SH.SH_ORTHO] == 0.0)).any()),
+        "pcss": bool((tech == SH.TECH_PCSS).any()),
+        "vsm": bool((tech == SH.TECH_VSM).any()),
+        "raytraced": bool((tech == SH.TECH_RAYTRACED).any()),
+        "albedo_texture": bool((mat_i[:, T.MATI_ALBEDO] >= 0).any()),
+        "slot_textures": bool((mat_i[:, T.MATI_SPECULAR] >= 0).any()
+                              or (mat_i[:, T.MATI_EMISSION] >= 0).any()),
+        "layers": bool((mat_i[:, T.MATI_LAYER_COUNT] > 0).any()),
+        "normal_map": bool((mat_i[:, T.MATI_NORMAL_MAP] >= 0).any()),
+        "bump": bool((mat_i[:, T.MATI_BUMP] >= 0).any()),
+        "displacement": bool((mat_i[:, T.MATI_DISPLACEMENT] >= 0).any())
+        and (flags & T.AOV_HEIGHT) != 0,
+        "environment": env_on,
+        "env_background": env_on and env_params[T.E_VISIBLE] != 0.0,
+        "reflection": env_on and bool((mat_f[:, T.MAT_REFLECT] > 0.0).any()),
+    }
+    return {name for name, on in need.items() if on}
+
+
+def check_variant(variant, mats, shadow_table, env_params, flags) -> None:
+    """RenderError if ``variant`` lacks a switch the input tables need (required_switches):
+    the plan's feature set and the tables are derived separately, and a variant that pruned
+    a used effect would silently drop it from the image."""
+    missing = required_switches(mats, shadow_table, env_params, flags) - set(variant.switches())
+    if missing:
+        from texrender.errors import RenderError
+
+        raise RenderError(f"internal error: the shading variant {variant.label()} lacks "
+                          f"{', '.join(sorted(missing))}, which the scene's tables use")
+
+
+def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags, out,
+                scratch, variant, threads: int) -> None:
+    """Shade the whole image with ``threads`` workers (see :func:`shade_rows`).
+
+    Python threads, not a numba ``prange``: shade_rows releases the GIL (nogil), so the
+    workers run in parallel, and the kernel is a plain serial function. A prange kernel
+    taking these nested tuples of arrays spent 6-8 s of a cold compile in numba's parfor
+    passes and gufunc wrapper (bench/bench_compile.py); the split is the same static
+    round-robin of row blocks either way.
+    """
+    args = (ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags, out,
+            scratch) + variant_args(variant)
+    threads = max(1, min(int(threads), (ids.shape[0] + ROW_BLOCK - 1) // ROW_BLOCK))
+    if threads == 1:
+        shade_rows(0, 1, 0, *args)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=threads - 1) as pool:
+        others = [pool.submit(shade_rows, t, threads, t, *args) for t in range(1, threads)]
+        shade_rows(0, threads, 0, *args)
+        for job in others:
+            job.result()
+
+
+@device_kernel
+def _shade_row(y, thread, ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags,
+               out, scratch, f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap,
+               f_bump, f_disp, f_env, f_bg, f_refl):
+    """Shade row ``y`` of the image on worker ``thread`` (shade_rows' arguments; the row
+    owns its scratch slice and its pixels, the thread its environment batch)."""
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
      aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
     extra = (flags & (T.AOV_NORMAL_GEOMETRIC | T.AOV_TANGENT | T.AOV_HEIGHT
                       | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
     env_data, env_info, env_sh, env_p = env
-    env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
+    env_bg = False
+    if f_bg is not None:
+        env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
     # A box-projected map's box and centre for the batch (empty: the map is at infinity).
     n_box = BOX_SIZE if env_p[T.E_BOX] != 0.0 else 0
     env_box = env_p[T.E_BOX_MIN:T.E_BOX_MIN + n_box]
@@ -741,180 +881,184 @@ def shade_kernel(ids, offsets, rays, geom, mats, lights, tex, params, shadow, en
     bg_r = params[T.P_BACKGROUND]
     bg_g = params[T.P_BACKGROUND + 1]
     bg_b = params[T.P_BACKGROUND + 2]
-    # Rows go to threads in blocks of ROW_BLOCK, the blocks in a spread order: prange hands
-    # each thread a contiguous share of the iterations, and contiguous rows made the thread
-    # with the floor do most of the work while the one with the sky waited (example scene:
-    # 1.2x on two threads). Rows are independent, so the image does not depend on the order.
-    n_blocks = (height + ROW_BLOCK - 1) // ROW_BLOCK
-    stride = spread_stride(n_blocks)
-    for i_block in prange(n_blocks):
-        block = (i_block * stride) % n_blocks
-        for y in range(block * ROW_BLOCK, min(height, (block + 1) * ROW_BLOCK)):
-            # Per-row scratch for the shadow and extra AOVs.
-            acc = scratch[0][y]
-            n_acc = max(n_lights, 1)
-            shadow_acc = acc[0:n_acc]
-            test_acc = acc[n_acc:n_acc + 3]
-            extra_acc = acc[n_acc + 3:n_acc + 15]
-            stack = scratch[1][y]
-            thread = get_thread_id()
-            rec = scratch[2][thread]
-            rec_x = scratch[3][thread]
-            n_rec = 0  # mirror records: columns 0 .. n_rec - 1
-            bg0 = width * n_samples
-            n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
-            row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
-            for x in range(width):
-                if want_shadow:
-                    shadow_acc[:] = 0.0
-                    test_acc[:] = 0.0
-                if extra:
-                    extra_acc[:] = 0.0
-                r = np.float32(0.0)
-                g = np.float32(0.0)
-                b = np.float32(0.0)
-                cov = np.float32(0.0)
-                depth = np.float32(np.inf)
-                anx = np.float32(0.0)
-                any_ = np.float32(0.0)
-                anz = np.float32(0.0)
-                au = np.float32(0.0)
-                av = np.float32(0.0)
-                aar = np.float32(0.0)
-                aag = np.float32(0.0)
-                aab = np.float32(0.0)
-                au1 = np.float32(0.0)
-                av1 = np.float32(0.0)
-                amip = np.float32(0.0)
-                for s in range(n_samples):
-                    tri = ids[y, x, s]
-                    if tri < 0:
-                        continue
-                    first = True
-                    for q in range(s):
-                        if ids[y, x, q] == tri:
-                            first = False
-                            break
-                    if not first:
-                        continue
-                    count = 1
-                    cx = offsets[s, 0]
-                    cy = offsets[s, 1]
-                    for q in range(s + 1, n_samples):
-                        if ids[y, x, q] == tri:
-                            count += 1
-                            cx += offsets[q, 0]
-                            cy += offsets[q, 1]
-                    # Shade where the triangle's samples are: the pixel centre when it covers them
-                    # all, else their centroid (inside the triangle: a convex combination of points
-                    # in it). So the sample pattern does not shift texture lookups in the interior.
-                    if count == n_samples:
-                        cx = 0.5
-                        cy = 0.5
-                    else:
-                        cx /= count
-                        cy /= count
-                    w = np.float32(count) * inv_s
-                    f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
-                                  row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
-                                  extra_acc, env, rec, n_rec)
-                    if f[3] < np.float32(0.0):
-                        continue  # edge-on or degenerate: the samples see past it
-                    if f[15] > np.float32(0.0):
-                        # _fragment wrote the mirror record's fields at column n_rec.
-                        rec[BR_WEIGHT, n_rec] = w * f[15]
-                        rec_x[n_rec] = x
-                        n_rec += 1
-                    r += w * f[0]
-                    g += w * f[1]
-                    b += w * f[2]
-                    cov += w
-                    depth = min(depth, f[3])
-                    anx += w * f[4]
-                    any_ += w * f[5]
-                    anz += w * f[6]
-                    au += w * f[7]
-                    av += w * f[8]
-                    aar += w * f[9]
-                    aag += w * f[10]
-                    aab += w * f[11]
-                    au1 += w * f[12]
-                    av1 += w * f[13]
-                    amip += w * f[14]
-                rest = np.float32(1.0) - cov
-                if env_bg and rest > np.float32(0.0):
-                    # The environment seen through the pixel centre, filtered over the pixel.
-                    ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
-                    dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
-                    cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
-                    # Deferred like the reflections: the batch adds rest times it.
-                    col = bg0 + n_bg
-                    rec[BR_X, col] = ddx_
-                    rec[BR_Y, col] = ddy_
-                    rec[BR_Z, col] = ddz_
-                    rec[BR_CONE, col] = cone
-                    rec[BR_WEIGHT, col] = rest
-                    rec_x[col] = x
-                    n_bg += 1
-                    beauty[y, x, 0] = r
-                    beauty[y, x, 1] = g
-                    beauty[y, x, 2] = b
-                else:
-                    beauty[y, x, 0] = r + rest * bg_r
-                    beauty[y, x, 1] = g + rest * bg_g
-                    beauty[y, x, 2] = b + rest * bg_b
-                alpha[y, x] = cov
-                if want_depth:
-                    aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
-                if want_normal:
-                    aov_normal[y, x, 0] = anx
-                    aov_normal[y, x, 1] = any_
-                    aov_normal[y, x, 2] = anz
-                if want_uv:
-                    aov_uv[y, x, 0] = au
-                    aov_uv[y, x, 1] = av
-                if want_albedo:
-                    aov_albedo[y, x, 0] = aar
-                    aov_albedo[y, x, 1] = aag
-                    aov_albedo[y, x, 2] = aab
-                if want_uv1:
-                    aov_uv1[y, x, 0] = au1
-                    aov_uv1[y, x, 1] = av1
-                if want_mip:
-                    aov_mip[y, x] = amip
-                if want_shadow and aov_shadow.shape[0] > 0:
-                    for i in range(n_lights):
-                        aov_shadow[y, x, i] = shadow_acc[i]
-                if want_test:
-                    for c in range(3):
-                        aov_test[y, x, c] = test_acc[c]
-                if extra:
-                    if aov_ngeom.shape[0] > 0:
-                        for c in range(3):
-                            aov_ngeom[y, x, c] = extra_acc[c]
-                    if aov_tangent.shape[0] > 0:
-                        for c in range(3):
-                            aov_tangent[y, x, c] = extra_acc[3 + c]
-                    if aov_height.shape[0] > 0:
-                        aov_height[y, x] = extra_acc[6]
-                    if aov_refl.shape[0] > 0:
-                        for c in range(3):
-                            aov_refl[y, x, c] = extra_acc[8 + c]
-                    if aov_npert.shape[0] > 0:
-                        aov_npert[y, x, 0] = anx
-                        aov_npert[y, x, 1] = any_
-                        aov_npert[y, x, 2] = anz
-            # The row's mirror reflections, then its background, each looked up together.
-            rgb = scratch[5][thread]
-            for mirror in (True, False):
-                lo = 0 if mirror else bg0
-                n_batch = n_rec if mirror else n_bg
-                if n_batch > 0:
-                    env_lookup_batch(env_data, env_info, env_box, rec, lo, n_batch, mirror,
-                                     rays, scratch[4][thread], rgb)
-                    for k in range(n_batch):
-                        xk = rec_x[lo + k]
-                        wk = rec[BR_WEIGHT, lo + k]
-                        beauty[y, xk, 0] += wk * rgb[k, 0]
-                        beauty[y, xk, 1] += wk * rgb[k, 1]
-                        beauty[y, xk, 2] += wk * rgb[k, 2]
+    # Per-row scratch for the shadow and extra AOVs.
+    acc = scratch[0][y]
+    n_acc = max(n_lights, 1)
+    shadow_acc = acc[0:n_acc]
+    test_acc = acc[n_acc:n_acc + 3]
+    extra_acc = acc[n_acc + 3:n_acc + 15]
+    stack = scratch[1][y]
+    rec = scratch[2][thread]
+    rec_x = scratch[3][thread]
+    # Mirror records: columns 0 .. n_rec - 1. np.int64, not 0: a literal 0 made numba compile
+    # _fragment twice, for col = Literal[int](0) and for int64 (2.6 s of a cold compile).
+    n_rec = np.int64(0)
+    bg0 = width * n_samples
+    n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
+    row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
+    for x in range(width):
+        if want_shadow:
+            shadow_acc[:] = 0.0
+            test_acc[:] = 0.0
+        if extra:
+            extra_acc[:] = 0.0
+        r = np.float32(0.0)
+        g = np.float32(0.0)
+        b = np.float32(0.0)
+        cov = np.float32(0.0)
+        depth = np.float32(np.inf)
+        anx = np.float32(0.0)
+        any_ = np.float32(0.0)
+        anz = np.float32(0.0)
+        au = np.float32(0.0)
+        av = np.float32(0.0)
+        aar = np.float32(0.0)
+        aag = np.float32(0.0)
+        aab = np.float32(0.0)
+        au1 = np.float32(0.0)
+        av1 = np.float32(0.0)
+        amip = np.float32(0.0)
+        for s in range(n_samples):
+            tri = ids[y, x, s]
+            if tri < 0:
+                continue
+            first = True
+            for q in range(s):
+                if ids[y, x, q] == tri:
+                    first = False
+                    break
+            if not first:
+                continue
+            count = 1
+            cx = offsets[s, 0]
+            cy = offsets[s, 1]
+            for q in range(s + 1, n_samples):
+                if ids[y, x, q] == tri:
+                    count += 1
+                    cx += offsets[q, 0]
+                    cy += offsets[q, 1]
+            # Shade where the triangle's samples are: the pixel centre when it covers them
+            # all, else their centroid (inside the triangle: a convex combination of points
+            # in it). So the sample pattern does not shift texture lookups in the interior.
+            if count == n_samples:
+                cx = 0.5
+                cy = 0.5
+            else:
+                cx /= count
+                cy /= count
+            w = np.float32(count) * inv_s
+            f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params, row_shadow,
+                          want_shadow, shadow_acc, test_acc, w, extra, extra_acc, env, rec, n_rec,
+                          f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap,
+                          f_bump, f_disp, f_env, f_refl)
+            if f[3] < np.float32(0.0):
+                continue  # edge-on or degenerate: the samples see past it
+            if f[15] > np.float32(0.0):
+                # _fragment wrote the mirror record's fields at column n_rec.
+                rec[BR_WEIGHT, n_rec] = w * f[15]
+                rec_x[n_rec] = x
+                n_rec += 1
+            r += w * f[0]
+            g += w * f[1]
+            b += w * f[2]
+            cov += w
+            depth = min(depth, f[3])
+            anx += w * f[4]
+            any_ += w * f[5]
+            anz += w * f[6]
+            au += w * f[7]
+            av += w * f[8]
+            aar += w * f[9]
+            aag += w * f[10]
+            aab += w * f[11]
+            au1 += w * f[12]
+            av1 += w * f[13]
+            amip += w * f[14]
+        rest = np.float32(1.0) - cov
+        if f_bg is not None and env_bg and rest > np.float32(0.0):
+            # The environment seen through the pixel centre, filtered over the pixel.
+            ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
+            dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
+            cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
+            # Deferred like the reflections: the batch adds rest times it.
+            col = bg0 + n_bg
+            rec[BR_X, col] = ddx_
+            rec[BR_Y, col] = ddy_
+            rec[BR_Z, col] = ddz_
+            rec[BR_CONE, col] = cone
+            rec[BR_WEIGHT, col] = rest
+            rec_x[col] = x
+            n_bg += 1
+            beauty[y, x, 0] = r
+            beauty[y, x, 1] = g
+            beauty[y, x, 2] = b
+        else:
+            beauty[y, x, 0] = r + rest * bg_r
+            beauty[y, x, 1] = g + rest * bg_g
+            beauty[y, x, 2] = b + rest * bg_b
+        alpha[y, x] = cov
+        if want_depth:
+            aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
+        if want_normal:
+            aov_normal[y, x, 0] = anx
+            aov_normal[y, x, 1] = any_
+            aov_normal[y, x, 2] = anz
+        if want_uv:
+            aov_uv[y, x, 0] = au
+            aov_uv[y, x, 1] = av
+        if want_albedo:
+            aov_albedo[y, x, 0] = aar
+            aov_albedo[y, x, 1] = aag
+            aov_albedo[y, x, 2] = aab
+        if want_uv1:
+            aov_uv1[y, x, 0] = au1
+            aov_uv1[y, x, 1] = av1
+        if want_mip:
+            aov_mip[y, x] = amip
+        if want_shadow and aov_shadow.shape[0] > 0:
+            for i in range(n_lights):
+                aov_shadow[y, x, i] = shadow_acc[i]
+        if want_test:
+            for c in range(3):
+                aov_test[y, x, c] = test_acc[c]
+        if extra:
+            if aov_ngeom.shape[0] > 0:
+                for c in range(3):
+                    aov_ngeom[y, x, c] = extra_acc[c]
+            if aov_tangent.shape[0] > 0:
+                for c in range(3):
+                    aov_tangent[y, x, c] = extra_acc[3 + c]
+            if aov_height.shape[0] > 0:
+                aov_height[y, x] = extra_acc[6]
+            if aov_refl.shape[0] > 0:
+                for c in range(3):
+                    aov_refl[y, x, c] = extra_acc[8 + c]
+            if aov_npert.shape[0] > 0:
+                aov_npert[y, x, 0] = anx
+                aov_npert[y, x, 1] = any_
+                aov_npert[y, x, 2] = anz
+    # The row's mirror reflections, then its background, each looked up together.
+    if f_refl is not None or f_bg is not None:
+        _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays,
+                     scratch[4][thread], scratch[5][thread], beauty, y)
+
+
+@device_kernel
+def _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays, work, rgb,
+                 beauty, y):
+    """Look up a row's deferred environment records, mirrors then background, and add each
+    weighted colour to its pixel (see shade_rows). A function of its own so that a variant
+    without reflections and background compiles none of it; no reference counting (jit.
+    device_kernel): it borrows the kernel's arrays."""
+    for mirror in (True, False):
+        lo = 0 if mirror else bg0
+        n_batch = n_rec if mirror else n_bg
+        if n_batch > 0:
+            env_lookup_batch(env_data, env_info, env_box, rec, lo, n_batch, mirror,
+                             rays, work, rgb)
+            for k in range(n_batch):
+                xk = rec_x[lo + k]
+                wk = rec[BR_WEIGHT, lo + k]
+                beauty[y, xk, 0] += wk * rgb[k, 0]
+                beauty[y, xk, 1] += wk * rgb[k, 1]
+                beauty[y, xk, 2] += wk * rgb[k, 2]

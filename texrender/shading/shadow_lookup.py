@@ -330,7 +330,7 @@ def _bias(table, i, tw, gx, gy, gz, lx, ly, lz):
 
 @device_kernel
 def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy, lpz,
-                   want_code):
+                   want_code, f_lmaps, f_pcss, f_vsm):
     """(visibility in [0, 1], shadow-test code) of light ``i`` at world point p.
 
     ``g`` is the geometric normal, already turned towards the light; ``l`` the unit vector
@@ -342,13 +342,19 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
     window without a tap; the shading loop asks them itself first (ortho_pcf_proven), so
     this real call (jit.device_kernel: a shorter cold compile than inlining) is only made
     for the rest.
+
+    ``f_lmaps`` (perspective and cube maps), ``f_pcss`` and ``f_vsm`` are the shading
+    variant's switches (texrender.features.ShadeVariant): None removes that code before numba
+    types it, so a scene with only orthographic PCF compiles neither PCSS nor VSM.
     """
     tech = int(table[i, S.SH_TECH])
-    ortho = table[i, S.SH_ORTHO] != 0.0
+    ortho = True
+    if f_lmaps is not None:
+        ortho = table[i, S.SH_ORTHO] != 0.0
     cube = table[i, S.SH_FACES] == 6.0
     res = int(table[i, S.SH_RES])
     scale = table[i, S.SH_SCALE]
-    if ortho:
+    if f_lmaps is None or ortho:
         face = 0
         tx, ty, tw, qx, qy, qz, ca, cb, cc = _ortho_frame(table, i, px, py, pz, gx, gy, gz)
         cd = 0.0
@@ -360,7 +366,10 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
         ca, cb, cc, cd = _receiver(table, i, face, qx, qy, qz, gx, gy, gz, lpx, lpy, lpz)
     code = 0
     predicted = 0.0
-    if want_code or tech == S.TECH_HARD or tech == S.TECH_PCSS:
+    pcss = False
+    if f_pcss is not None:
+        pcss = tech == S.TECH_PCSS
+    if want_code or tech == S.TECH_HARD or pcss:
         # The classic single compare: the shadow-test colour, hard shadows, and PCSS's
         # receiver depth. (Each filter below is inlined once: every extra call site of an
         # inline kernel costs compile time, ~8 s for _pcf_box.)
@@ -389,8 +398,12 @@ def map_visibility(maps, table, i, px, py, pz, gx, gy, gz, lx, ly, lz, lpx, lpy,
         return np.float32(_pcf_box(maps, table, i, face, tx, ty, width, qx, qy, qz, gx, gy,
                                    gz, lpx, lpy, lpz, ortho, scale, res, cube, ca, cb, cc, cd,
                                    bias)), code
-    if tech == S.TECH_VSM:
-        return _vsm(maps, table, i, face, tx, ty, qx, qy, qz, lpx, lpy, lpz, ortho, bias), code
+    if f_vsm is not None:
+        if tech == S.TECH_VSM:
+            return (_vsm(maps, table, i, face, tx, ty, qx, qy, qz, lpx, lpy, lpz, ortho, bias),
+                    code)
+    if f_pcss is None:
+        return np.float32(1.0), code  # (unreachable: the variant has no other technique)
     # PCSS: blocker search, then a penumbra that grows with the receiver-blocker distance.
     size = table[i, S.SH_LIGHT_SIZE]
     near = table[i, S.SH_NEAR]
