@@ -202,6 +202,54 @@ def test_features_describe_lists_only_what_is_on():
                             "uv_sets            2"]
 
 
+@pytest.fixture
+def fresh_markers(tmp_path, monkeypatch):
+    """This machine as if it had compiled nothing yet (numba's own cache stays warm, so the
+    renders stay fast): the compile markers live in a new directory."""
+    from texrender import kernel_cache
+
+    monkeypatch.setattr(kernel_cache, "_MARKERS", tmp_path / "markers")
+    return tmp_path / "markers"
+
+
+def test_cli_says_it_compiles_before_the_first_render_only(tmp_path, fresh_markers):
+    from click.testing import CliRunner
+
+    from texrender_cli.main import cli
+
+    scene = tmp_path / "s1.toml"
+    scene.write_text(S1)
+    runner = CliRunner()
+    first = runner.invoke(cli, [str(scene), "-o", str(tmp_path / "a.png")])
+    assert first.exit_code == 0, first.output
+    assert ("s1.toml: compiling kernels for this CPU, once (later renders load them from the cache): "
+            "raster, shadow and texture kernels; shade[shadow_maps,albedo_texture]"
+            in first.stderr)
+    assert sorted(p.name for p in fresh_markers.iterdir()) == ["pipeline", "shade-000021"]
+    again = runner.invoke(cli, [str(scene), "-o", str(tmp_path / "b.png")])
+    assert again.exit_code == 0 and "compiling kernels" not in again.stderr
+
+
+def test_cli_compile_compiles_once_then_reports_compiled(tmp_path, fresh_markers):
+    from click.testing import CliRunner
+
+    from texrender_cli.main import cli
+
+    scene = tmp_path / "s1.toml"
+    scene.write_text(S1)
+    runner = CliRunner()
+    first = runner.invoke(cli, ["compile", str(scene)])
+    assert first.exit_code == 0, first.output
+    assert (f"{scene}: compiled raster, shadow and texture kernels; "
+            "shade[shadow_maps,albedo_texture] (") in first.stderr
+    assert not list(tmp_path.glob("*.exr")) and not list(tmp_path.glob("*.png"))
+    again = runner.invoke(cli, ["compile", str(scene)])
+    assert f"{scene}: already compiled on this machine" in again.stderr
+    assert "0 kernel group(s) compiled" in again.stderr
+    missing = runner.invoke(cli, ["compile"])
+    assert missing.exit_code == 2 and "--all" in missing.stderr
+
+
 def test_the_kernel_refuses_a_variant_that_would_drop_a_used_effect():
     # The tables are a second derivation of what the kernel needs: a material with a bump
     # map under a variant without the bump switch is an internal error, not a flat surface.

@@ -117,12 +117,48 @@ class RenderResult:
 
 
 def render(scene: Scene, threads: int | None = None, progress=None,
-           plan: Plan | None = None) -> RenderResult:
+           plan: Plan | None = None, on_compile=None) -> RenderResult:
     """Render a loaded scene. ``threads`` caps numba's worker threads; ``progress`` is called
     with each pass name as it starts; ``plan``, from :func:`plan` of this same scene, saves
-    planning it again (planning predicts displaced objects' tessellation)."""
+    planning it again (planning predicts displaced objects' tessellation);
+    ``on_compile(functions, seconds, name)`` as numba compiles each kernel function (only on
+    a machine that has not compiled this plan's kernels: ``plan.kernels_to_compile()``).
+    ``result.stats["compile"]`` gives the compile's seconds and function count."""
     from texrender import pipeline
 
     with _naming_the_scene(scene):
         return pipeline.run(scene, plan if plan is not None else make_plan(scene),
-                            threads=threads, progress=progress)
+                            threads=threads, progress=progress, on_compile=on_compile)
+
+
+@dataclass
+class CompileReport:
+    scene: Path
+    compiled: tuple[str, ...]  # the kernel groups this call compiled (empty: all cached)
+    seconds: float             # numba's compile time
+    functions: int             # functions numba compiled
+
+
+def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
+    """Compile (and cache) the kernels the scenes at ``paths`` use, ahead of their renders.
+
+    Each scene whose kernel groups this machine has not compiled is rendered once in memory
+    (nothing is written): numba compiles what the scene's plan runs, exactly as the real
+    render would. ``on_scene(report)`` is called after each scene. For CI images and
+    containers: ``texrender compile scenes/*.toml``.
+    """
+    reports = []
+    for path in paths:
+        scene = load_scene(path)
+        scene_plan = plan(scene)
+        todo = scene_plan.kernels_to_compile()
+        seconds, functions = 0.0, 0
+        if todo:
+            stats = render(scene, plan=scene_plan).stats["compile"]
+            seconds, functions = stats["seconds"], stats["functions"]
+        report = CompileReport(Path(path), todo, seconds, functions)
+        reports.append(report)
+        if on_scene is not None:
+            on_scene(report)
+    return reports
+

@@ -230,11 +230,14 @@ def _failure(job: Job, err: BaseException, t0: float) -> JobResult:
 
 def render_job(job: Job, options: BatchOptions = BatchOptions(),
                progress: Callable[[str], None] | None = None,
-               warn: Callable[[str], None] | None = None) -> JobResult:
+               warn: Callable[[str], None] | None = None,
+               compiling: Callable[[str, object], None] | None = None) -> JobResult:
     """Load, plan, render and save one scene; a failure is returned, not raised.
 
     ``progress(pass_name)`` is called as each pass starts (and with "write"); ``warn(text)``
-    with each plan warning before the render (they are also in ``JobResult.warnings``).
+    with each plan warning before the render (they are also in ``JobResult.warnings``);
+    ``compiling("start", labels)`` before a render whose kernels this machine has not
+    compiled yet, then ``compiling("function", (count, seconds, name))`` as numba compiles.
     KeyboardInterrupt (and :class:`Terminated`) propagate after the writers cleaned up.
     """
     from texrender import api
@@ -252,7 +255,14 @@ def render_job(job: Job, options: BatchOptions = BatchOptions(),
             warnings.append(w)
             if warn is not None:
                 warn(w)
-        result = api.render(scene, threads=options.threads, progress=progress, plan=plan)
+        on_compile = None
+        if compiling is not None:
+            todo = plan.kernels_to_compile()
+            if todo:
+                compiling("start", todo)
+            on_compile = lambda *status: compiling("function", status)  # noqa: E731
+        result = api.render(scene, threads=options.threads, progress=progress, plan=plan,
+                            on_compile=on_compile)
         for w in result.warnings:  # the render's own (the plan's come first in the list)
             if w not in warnings:
                 warnings.append(w)
@@ -275,7 +285,9 @@ def render_job(job: Job, options: BatchOptions = BatchOptions(),
 
 Event = Callable[..., None]
 """``on_event(kind, index, job, payload)``: kind "start" (payload None), "pass" (the pass
-name; serial and process runs), "warning" (the text; serial runs only) or "done" (the
+name; serial and process runs), "warning" (the text; serial runs only), "compile"
+(serial runs only: ("start", kernel labels) before a render that compiles kernels, then
+("function", (count, seconds, name)) as numba compiles each function) or "done" (the
 JobResult). Process runs call it for "pass" from a thread of their own.
 ``index`` counts from 0 in the order of the jobs."""
 
@@ -308,7 +320,9 @@ def _run_serial(jobs, options, emit) -> list[JobResult]:
         emit("start", i, job, None)
         result = render_job(job, options,
                             progress=lambda name, _i=i, _j=job: emit("pass", _i, _j, name),
-                            warn=lambda text, _i=i, _j=job: emit("warning", _i, _j, text))
+                            warn=lambda text, _i=i, _j=job: emit("warning", _i, _j, text),
+                            compiling=lambda kind, what, _i=i, _j=job: emit(
+                                "compile", _i, _j, (kind, what)))
         results.append(result)
         emit("done", i, job, result)
     return results

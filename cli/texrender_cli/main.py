@@ -159,6 +159,17 @@ def _render_batch(batch, scenes, outputs, aovs, size, samples, sets, stats, thre
                 click.echo(f"\r\x1b[K{prefix(i)}{name}: {payload}...", err=True, nl=False)
             else:
                 click.echo(f"texrender: {prefix(i)}{name}: {payload}", err=True)
+        elif kind == "compile" and not quiet:
+            what, detail = payload
+            if what == "start":
+                _clear_line(live and tty)
+                click.echo(f"texrender: {prefix(i)}{name}: compiling kernels for this CPU, once "
+                           f"(later renders load them from the cache): {'; '.join(detail)}",
+                           err=True)
+            elif live and tty:  # a live status line: functions compiled so far, seconds
+                count, seconds, function = detail
+                click.echo(f"\r\x1b[K{prefix(i)}{name}: compiling kernels: {count} functions, "
+                           f"{seconds:.0f} s ({function})", err=True, nl=False)
         elif kind == "warning" and not quiet:
             _clear_line(live and tty)
             click.echo(f"texrender: warning: {job.scene}: {payload}", err=True)
@@ -205,6 +216,11 @@ def _report_done(result, prefix: str, many: bool, quiet: bool, status_line: bool
             click.echo(f"texrender: {prefix}{name}: error: {result.error}", err=True)
         return
     if not quiet:
+        compiled = (result.stats or {}).get("compile", {})
+        if compiled.get("seconds", 0.0) >= 0.5:
+            click.echo(f"texrender: {prefix}{name}: compiled {compiled['functions']} kernel "
+                       f"functions in {compiled['seconds']:.1f} s (cached for later renders)",
+                       err=True)
         if result.status == "skipped":
             click.echo(f"texrender: {prefix}{name}: skipped, outputs are up to date", err=True)
         else:
@@ -234,6 +250,46 @@ def plan_command(scene_path, aovs, size, samples, sets, as_json):
     except TexrenderError as err:
         _fail(err)
     click.echo(p.to_json() if as_json else p.describe())
+
+
+@cli.command("compile")
+@click.argument("scenes", nargs=-1, type=click.Path(path_type=Path))
+@click.option("--all", "all_scenes", is_flag=True,
+              help="Every example scene of the source checkout (scenes/*.toml).")
+def compile_command(scenes, all_scenes):
+    """Compile the kernels SCENES use, once per machine, before any render needs them.
+
+    For CI images and containers: later renders of these scenes (and of any scene with the
+    same feature set) load the kernels from the cache instead of compiling them.
+    """
+    scenes = list(scenes)
+    if all_scenes:
+        examples = Path(api.__file__).resolve().parents[1] / "scenes"
+        found = sorted(examples.glob("*.toml"))
+        if not found:
+            _fail(UsageError(f"--all: no example scenes in {examples} (it needs a source "
+                             "checkout); name the scene files instead"))
+        scenes += found
+    if not scenes:
+        _fail(UsageError("name the scene files to compile for, or give --all"))
+
+    def report(r):
+        if r.compiled:
+            click.echo(f"texrender: {r.scene}: compiled {'; '.join(r.compiled)} "
+                       f"({r.functions} functions) in {r.seconds:.1f} s", err=True)
+        else:
+            click.echo(f"texrender: {r.scene}: already compiled on this machine", err=True)
+
+    click.echo("texrender: compiling kernels for this CPU, once per scene feature set",
+               err=True)
+    try:
+        reports = api.compile_kernels(scenes, on_scene=report)
+    except TexrenderError as err:
+        _fail(err)
+    total = sum(r.seconds for r in reports)
+    groups = {g for r in reports for g in r.compiled}
+    click.echo(f"texrender: {len(groups)} kernel group(s) compiled in {total:.1f} s for "
+               f"{len(reports)} scene(s)", err=True)
 
 
 cli.add_command(diff_command)
