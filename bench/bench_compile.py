@@ -1,12 +1,14 @@
 """Cold-compile time per numba function: which kernels a cold start spends its time on.
 
-    NUMBA_CACHE_DIR=$(mktemp -d) .venv/bin/python bench/bench_compile.py [scene.toml]
+    NUMBA_CACHE_DIR=$(mktemp -d) .venv/bin/python bench/bench_compile.py [scene.toml ...]
 
-Renders the scene (default scenes/showcase.toml) once with a numba compile-event listener and
-prints the 25 largest compile times. The events nest (a kernel's time includes the helpers it
-compiles), so the column does not sum to the total. Give an empty NUMBA_CACHE_DIR, or every
-kernel loads from the cache and nothing is compiled. Every extra call site of an
-``inline_kernel`` is typed and optimised again: this is where that shows.
+Renders each scene (default scenes/showcase.toml) once, in order, in one process, with a numba
+compile-event listener, and prints the first render's wall time per scene and the 25 largest
+compile times: "total" includes the helpers a function's compile typed and compiled (events
+nest), "self" excludes them, so the self column sums to the whole compile. Give an empty
+NUMBA_CACHE_DIR, or every kernel loads from the cache and nothing is compiled. A function
+compiled for several signatures (a kernel variant each, or a literal argument numba
+specialised on) counts each compile.
 """
 
 from __future__ import annotations
@@ -21,31 +23,39 @@ from numba.core import event
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-TIMES: dict[str, float] = collections.defaultdict(float)
-_STARTS: dict[tuple, float] = {}
+TOTAL: dict[str, float] = collections.defaultdict(float)
+SELF: dict[str, float] = collections.defaultdict(float)
+COUNT: dict[str, int] = collections.defaultdict(int)
+_STACK: list[list] = []  # [name, start, seconds of nested compiles]
 
 
 class _Listener(event.Listener):
     def on_start(self, e):
-        _STARTS[id(e.data["dispatcher"]), str(e.data["args"])] = time.perf_counter()
+        _STACK.append([e.data["dispatcher"].py_func.__qualname__, time.perf_counter(), 0.0])
 
     def on_end(self, e):
-        key = (id(e.data["dispatcher"]), str(e.data["args"]))
-        if key in _STARTS:
-            name = e.data["dispatcher"].py_func.__qualname__
-            TIMES[name] += time.perf_counter() - _STARTS.pop(key)
+        name, start, nested = _STACK.pop()
+        seconds = time.perf_counter() - start
+        TOTAL[name] += seconds
+        SELF[name] += seconds - nested
+        COUNT[name] += 1
+        if _STACK:
+            _STACK[-1][2] += seconds
 
 
 def main() -> None:
     event.register("numba:compile", _Listener())
     import texrender
 
-    scene = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "scenes" / "showcase.toml"
-    t0 = time.perf_counter()
-    texrender.render(texrender.load_scene(scene))
-    print(f"{scene}: first render {time.perf_counter() - t0:.1f} s")
-    for name, seconds in sorted(TIMES.items(), key=lambda kv: -kv[1])[:25]:
-        print(f"{seconds:8.2f} s  {name}")
+    scenes = [Path(a) for a in sys.argv[1:]] or [ROOT / "scenes" / "showcase.toml"]
+    for scene in scenes:
+        t0 = time.perf_counter()
+        texrender.render(texrender.load_scene(scene))
+        print(f"{scene}: first render {time.perf_counter() - t0:.1f} s")
+    print(f"compile, all functions: {sum(SELF.values()):.1f} s")
+    print("    self    total  compiles  function")
+    for name, seconds in sorted(SELF.items(), key=lambda kv: -kv[1])[:25]:
+        print(f"{seconds:8.2f} {TOTAL[name]:8.2f} {COUNT[name]:9d}  {name}")
 
 
 if __name__ == "__main__":

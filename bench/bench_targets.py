@@ -232,12 +232,25 @@ def envmap(repeats):
         15)
 
 
+PEER_S1 = ROOT.parent / "shared" / "peers" / "s1.toml"
+
+
+def _cold(cmd) -> float:
+    """Seconds from process start to exit of ``cmd`` with an empty numba cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
+        return time.perf_counter() - t0
+
+
 def process_figures():
-    section("issue 2, process figures (scenes/showcase.toml, 1280x720)")
+    section("issues 2 and 19, process figures (1280x720)")
     exe = Path(sys.executable).with_name("texrender")
+    showcase = ROOT / "scenes" / "showcase.toml"
     with tempfile.TemporaryDirectory() as out:
-        cmd = [str(exe), str(ROOT / "scenes" / "showcase.toml"), "-o", f"{out}/s.exr", "-q"]
+        cmd = [str(exe), str(showcase), "-o", f"{out}/s.exr", "-q"]
         subprocess.run(cmd, check=True)
+
         def warm():
             times = []
             for _ in range(5):
@@ -246,19 +259,21 @@ def process_figures():
                 times.append(time.perf_counter() - t0)
             return times
 
-        def cold():
-            with tempfile.TemporaryDirectory() as cache:
-                t0 = time.perf_counter()
-                subprocess.run(cmd, check=True, env=dict(os.environ, NUMBA_CACHE_DIR=cache))
-                return time.perf_counter() - t0
-
+        cold_runs = [("showcase first render, empty cache, process start to image", cmd, 45)]
+        if PEER_S1.is_file():
+            cold_runs.insert(0, ("S1 (../shared/peers/s1.toml) first render, empty cache, "
+                                 "process start to image",
+                                 [str(exe), str(PEER_S1), "-o", f"{out}/s1.exr", "-q"], 20))
+        cold_runs.append(("`texrender compile --all`, empty cache",
+                          [str(exe), "compile", "--all"], 60))
         start = len(_TAPE)
         for replay in (None, start):
             _REPLAY[0] = replay
             _EST[0] = statistics.median if replay is None else min
-            row("process start to written image, warm cache", est(_recorded(warm)), "s", 0.6)
-            row("cold compile of every kernel (empty cache, whole render)", _recorded(cold),
-                "s", 20)
+            row("showcase process start to written image, warm cache", est(_recorded(warm)),
+                "s", 0.6)
+            for label, command, target in cold_runs:
+                row(label, _recorded(lambda c=command: _cold(c)), "s", target)
         _REPLAY[0] = None
         _EST[0] = statistics.median
 
