@@ -113,7 +113,7 @@ def test_variant_switches_match_the_kernel_arguments():
     names = [f.name for f in dataclasses.fields(ShadeVariant)]
     assert [name for name, _ in kernel.SWITCH_ARGS] == names
     args = [arg for _, arg in kernel.SWITCH_ARGS]
-    for fn in (kernel.shade_rows, kernel._shade_row):
+    for fn in (kernel.shade_rows,):
         params = list(inspect.signature(fn.py_func).parameters)
         assert params[-len(args):] == args, fn
     v = ShadeVariant(shadow_maps=True, reflection=True)

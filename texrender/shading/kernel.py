@@ -663,11 +663,13 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     nxf = np.float32(nx)
     nyf = np.float32(ny)
     nzf = np.float32(nz)
+    # np.bool_: day_night and bumped start as the literal False; numba typed _lights once for
+    # Literal[bool](False) and again for bool where a branch sets them (+3 s of a compile).
     lr, lg, lb = _lights(lights, px, py, pz, nxf, nyf, nzf, np.float32(vx), np.float32(vy),
                          np.float32(vz), ar, ag, ab, sr, sg, sb, mat_f[m, T.MAT_SHININESS],
-                         day_night, night_r, night_g, night_b, overlap, night_gain, shadow, rx, ry,
-                         rz, sx0, sy0, sz0, want_shadow, shadow_acc, test_acc, w, bumped, f_maps,
-                         f_lmaps, f_pcss, f_vsm, f_rt)
+                         np.bool_(day_night), night_r, night_g, night_b, overlap, night_gain,
+                         shadow, rx, ry, rz, sx0, sy0, sz0, want_shadow, shadow_acc, test_acc, w,
+                         np.bool_(bumped), f_maps, f_lmaps, f_pcss, f_vsm, f_rt)
     lr += params[T.P_AMBIENT] * ar + er
     lg += params[T.P_AMBIENT + 1] * ag + eg
     lb += params[T.P_AMBIENT + 2] * ab + eb
@@ -771,17 +773,201 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     reference counting (jit.device_kernel): numba would otherwise incref and decref,
     atomically, each of the ~25 arrays every shaded fragment passes to _fragment.
     """
-    height = ids.shape[0]
+    (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
+     aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
+    extra = (flags & (T.AOV_NORMAL_GEOMETRIC | T.AOV_TANGENT | T.AOV_HEIGHT
+                      | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
+    env_data, env_info, env_sh, env_p = env
+    env_bg = False
+    if f_bg is not None:
+        env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
+    # A box-projected map's box and centre for the batch (empty: the map is at infinity).
+    n_box = BOX_SIZE if env_p[T.E_BOX] != 0.0 else 0
+    env_box = env_p[T.E_BOX_MIN:T.E_BOX_MIN + n_box]
+    want_shadow = (flags & (T.AOV_SHADOW | T.AOV_SHADOW_TEST)) != 0
+    want_test = (flags & T.AOV_SHADOW_TEST) != 0
+    n_lights = lights.shape[0]
+    height, width, n_samples = ids.shape
+    inv_s = np.float32(1.0 / n_samples)
+    want_depth = (flags & T.AOV_DEPTH) != 0
+    want_normal = (flags & T.AOV_NORMAL) != 0
+    want_uv = (flags & T.AOV_UV) != 0
+    want_albedo = (flags & T.AOV_ALBEDO) != 0
+    want_uv1 = (flags & T.AOV_UV1) != 0
+    want_mip = (flags & T.AOV_MIP) != 0
+    bg_r = params[T.P_BACKGROUND]
+    bg_g = params[T.P_BACKGROUND + 1]
+    bg_b = params[T.P_BACKGROUND + 2]
     # Rows go to threads in blocks of ROW_BLOCK, block b to worker b % step: the frame is
     # often sky above floor, and contiguous halves left one thread idle while the other shaded
     # the floor (example scene: 1.2x on two threads). Rows are independent, so the image does
     # not depend on the split.
     n_blocks = (height + ROW_BLOCK - 1) // ROW_BLOCK
+    # One function for the whole share: a separate per-row function was inlined back into
+    # its caller by LLVM and optimised twice (4.5 s more of each variant's compile).
     for block in range(first, n_blocks, step):
         for y in range(block * ROW_BLOCK, min(height, (block + 1) * ROW_BLOCK)):
-            _shade_row(y, thread, ids, offsets, rays, geom, mats, lights, tex, params, shadow, env,
-                       flags, out, scratch, f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot,
-                       f_layers, f_nmap, f_bump, f_disp, f_env, f_bg, f_refl)
+            # Per-row scratch for the shadow and extra AOVs.
+            acc = scratch[0][y]
+            n_acc = max(n_lights, 1)
+            shadow_acc = acc[0:n_acc]
+            test_acc = acc[n_acc:n_acc + 3]
+            extra_acc = acc[n_acc + 3:n_acc + 15]
+            stack = scratch[1][y]
+            rec = scratch[2][thread]
+            rec_x = scratch[3][thread]
+            # Mirror records: columns 0 .. n_rec - 1. np.int64, not 0: a literal 0 made numba
+            # compile _fragment twice, for Literal[int](0) and int64 (2.6 s of a cold compile).
+            n_rec = np.int64(0)
+            bg0 = width * n_samples
+            n_bg = np.int64(0)  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
+            row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
+            for x in range(width):
+                if want_shadow:
+                    shadow_acc[:] = 0.0
+                    test_acc[:] = 0.0
+                if extra:
+                    extra_acc[:] = 0.0
+                r = np.float32(0.0)
+                g = np.float32(0.0)
+                b = np.float32(0.0)
+                cov = np.float32(0.0)
+                depth = np.float32(np.inf)
+                anx = np.float32(0.0)
+                any_ = np.float32(0.0)
+                anz = np.float32(0.0)
+                au = np.float32(0.0)
+                av = np.float32(0.0)
+                aar = np.float32(0.0)
+                aag = np.float32(0.0)
+                aab = np.float32(0.0)
+                au1 = np.float32(0.0)
+                av1 = np.float32(0.0)
+                amip = np.float32(0.0)
+                for s in range(n_samples):
+                    tri = ids[y, x, s]
+                    if tri < 0:
+                        continue
+                    first = True
+                    for q in range(s):
+                        if ids[y, x, q] == tri:
+                            first = False
+                            break
+                    if not first:
+                        continue
+                    count = 1
+                    cx = offsets[s, 0]
+                    cy = offsets[s, 1]
+                    for q in range(s + 1, n_samples):
+                        if ids[y, x, q] == tri:
+                            count += 1
+                            cx += offsets[q, 0]
+                            cy += offsets[q, 1]
+                    # Shade where the triangle's samples are: the pixel centre when it covers them
+                    # all, else their centroid (inside the triangle: a convex combination of points
+                    # in it). So the sample pattern does not shift texture lookups in the interior.
+                    if count == n_samples:
+                        cx = 0.5
+                        cy = 0.5
+                    else:
+                        cx /= count
+                        cy /= count
+                    w = np.float32(count) * inv_s
+                    f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
+                                  row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
+                                  extra_acc, env, rec, n_rec, f_maps, f_lmaps, f_pcss, f_vsm,
+                                  f_rt, f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env,
+                                  f_refl)
+                    if f[3] < np.float32(0.0):
+                        continue  # edge-on or degenerate: the samples see past it
+                    if f[15] > np.float32(0.0):
+                        # _fragment wrote the mirror record's fields at column n_rec.
+                        rec[BR_WEIGHT, n_rec] = w * f[15]
+                        rec_x[n_rec] = x
+                        n_rec += 1
+                    r += w * f[0]
+                    g += w * f[1]
+                    b += w * f[2]
+                    cov += w
+                    depth = min(depth, f[3])
+                    anx += w * f[4]
+                    any_ += w * f[5]
+                    anz += w * f[6]
+                    au += w * f[7]
+                    av += w * f[8]
+                    aar += w * f[9]
+                    aag += w * f[10]
+                    aab += w * f[11]
+                    au1 += w * f[12]
+                    av1 += w * f[13]
+                    amip += w * f[14]
+                rest = np.float32(1.0) - cov
+                if f_bg is not None and env_bg and rest > np.float32(0.0):
+                    # The environment seen through the pixel centre, filtered over the pixel.
+                    ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
+                    dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
+                    cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
+                    # Deferred like the reflections: the batch adds rest times it.
+                    col = bg0 + n_bg
+                    rec[BR_X, col] = ddx_
+                    rec[BR_Y, col] = ddy_
+                    rec[BR_Z, col] = ddz_
+                    rec[BR_CONE, col] = cone
+                    rec[BR_WEIGHT, col] = rest
+                    rec_x[col] = x
+                    n_bg += 1
+                    beauty[y, x, 0] = r
+                    beauty[y, x, 1] = g
+                    beauty[y, x, 2] = b
+                else:
+                    beauty[y, x, 0] = r + rest * bg_r
+                    beauty[y, x, 1] = g + rest * bg_g
+                    beauty[y, x, 2] = b + rest * bg_b
+                alpha[y, x] = cov
+                if want_depth:
+                    aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
+                if want_normal:
+                    aov_normal[y, x, 0] = anx
+                    aov_normal[y, x, 1] = any_
+                    aov_normal[y, x, 2] = anz
+                if want_uv:
+                    aov_uv[y, x, 0] = au
+                    aov_uv[y, x, 1] = av
+                if want_albedo:
+                    aov_albedo[y, x, 0] = aar
+                    aov_albedo[y, x, 1] = aag
+                    aov_albedo[y, x, 2] = aab
+                if want_uv1:
+                    aov_uv1[y, x, 0] = au1
+                    aov_uv1[y, x, 1] = av1
+                if want_mip:
+                    aov_mip[y, x] = amip
+                if want_shadow and aov_shadow.shape[0] > 0:
+                    for i in range(n_lights):
+                        aov_shadow[y, x, i] = shadow_acc[i]
+                if want_test:
+                    for c in range(3):
+                        aov_test[y, x, c] = test_acc[c]
+                if extra:
+                    if aov_ngeom.shape[0] > 0:
+                        for c in range(3):
+                            aov_ngeom[y, x, c] = extra_acc[c]
+                    if aov_tangent.shape[0] > 0:
+                        for c in range(3):
+                            aov_tangent[y, x, c] = extra_acc[3 + c]
+                    if aov_height.shape[0] > 0:
+                        aov_height[y, x] = extra_acc[6]
+                    if aov_refl.shape[0] > 0:
+                        for c in range(3):
+                            aov_refl[y, x, c] = extra_acc[8 + c]
+                    if aov_npert.shape[0] > 0:
+                        aov_npert[y, x, 0] = anx
+                        aov_npert[y, x, 1] = any_
+                        aov_npert[y, x, 2] = anz
+            # The row's mirror reflections, then its background, each looked up together.
+            if f_refl is not None or f_bg is not None:
+                _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays,
+                             scratch[4][thread], scratch[5][thread], beauty, y)
 
 
 def required_switches(mats, shadow_table, env_params, flags) -> set[str]:
@@ -848,199 +1034,6 @@ def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env
         shade_rows(0, threads, 0, *args)
         for job in others:
             job.result()
-
-
-@device_kernel
-def _shade_row(y, thread, ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags,
-               out, scratch, f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap,
-               f_bump, f_disp, f_env, f_bg, f_refl):
-    """Shade row ``y`` of the image on worker ``thread`` (shade_rows' arguments; the row
-    owns its scratch slice and its pixels, the thread its environment batch)."""
-    (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
-     aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
-    extra = (flags & (T.AOV_NORMAL_GEOMETRIC | T.AOV_TANGENT | T.AOV_HEIGHT
-                      | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
-    env_data, env_info, env_sh, env_p = env
-    env_bg = False
-    if f_bg is not None:
-        env_bg = env_p[T.E_ACTIVE] != 0.0 and env_p[T.E_VISIBLE] != 0.0
-    # A box-projected map's box and centre for the batch (empty: the map is at infinity).
-    n_box = BOX_SIZE if env_p[T.E_BOX] != 0.0 else 0
-    env_box = env_p[T.E_BOX_MIN:T.E_BOX_MIN + n_box]
-    want_shadow = (flags & (T.AOV_SHADOW | T.AOV_SHADOW_TEST)) != 0
-    want_test = (flags & T.AOV_SHADOW_TEST) != 0
-    n_lights = lights.shape[0]
-    height, width, n_samples = ids.shape
-    inv_s = np.float32(1.0 / n_samples)
-    want_depth = (flags & T.AOV_DEPTH) != 0
-    want_normal = (flags & T.AOV_NORMAL) != 0
-    want_uv = (flags & T.AOV_UV) != 0
-    want_albedo = (flags & T.AOV_ALBEDO) != 0
-    want_uv1 = (flags & T.AOV_UV1) != 0
-    want_mip = (flags & T.AOV_MIP) != 0
-    bg_r = params[T.P_BACKGROUND]
-    bg_g = params[T.P_BACKGROUND + 1]
-    bg_b = params[T.P_BACKGROUND + 2]
-    # Per-row scratch for the shadow and extra AOVs.
-    acc = scratch[0][y]
-    n_acc = max(n_lights, 1)
-    shadow_acc = acc[0:n_acc]
-    test_acc = acc[n_acc:n_acc + 3]
-    extra_acc = acc[n_acc + 3:n_acc + 15]
-    stack = scratch[1][y]
-    rec = scratch[2][thread]
-    rec_x = scratch[3][thread]
-    # Mirror records: columns 0 .. n_rec - 1. np.int64, not 0: a literal 0 made numba compile
-    # _fragment twice, for col = Literal[int](0) and for int64 (2.6 s of a cold compile).
-    n_rec = np.int64(0)
-    bg0 = width * n_samples
-    n_bg = 0  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
-    row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
-    for x in range(width):
-        if want_shadow:
-            shadow_acc[:] = 0.0
-            test_acc[:] = 0.0
-        if extra:
-            extra_acc[:] = 0.0
-        r = np.float32(0.0)
-        g = np.float32(0.0)
-        b = np.float32(0.0)
-        cov = np.float32(0.0)
-        depth = np.float32(np.inf)
-        anx = np.float32(0.0)
-        any_ = np.float32(0.0)
-        anz = np.float32(0.0)
-        au = np.float32(0.0)
-        av = np.float32(0.0)
-        aar = np.float32(0.0)
-        aag = np.float32(0.0)
-        aab = np.float32(0.0)
-        au1 = np.float32(0.0)
-        av1 = np.float32(0.0)
-        amip = np.float32(0.0)
-        for s in range(n_samples):
-            tri = ids[y, x, s]
-            if tri < 0:
-                continue
-            first = True
-            for q in range(s):
-                if ids[y, x, q] == tri:
-                    first = False
-                    break
-            if not first:
-                continue
-            count = 1
-            cx = offsets[s, 0]
-            cy = offsets[s, 1]
-            for q in range(s + 1, n_samples):
-                if ids[y, x, q] == tri:
-                    count += 1
-                    cx += offsets[q, 0]
-                    cy += offsets[q, 1]
-            # Shade where the triangle's samples are: the pixel centre when it covers them
-            # all, else their centroid (inside the triangle: a convex combination of points
-            # in it). So the sample pattern does not shift texture lookups in the interior.
-            if count == n_samples:
-                cx = 0.5
-                cy = 0.5
-            else:
-                cx /= count
-                cy /= count
-            w = np.float32(count) * inv_s
-            f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params, row_shadow,
-                          want_shadow, shadow_acc, test_acc, w, extra, extra_acc, env, rec, n_rec,
-                          f_maps, f_lmaps, f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap,
-                          f_bump, f_disp, f_env, f_refl)
-            if f[3] < np.float32(0.0):
-                continue  # edge-on or degenerate: the samples see past it
-            if f[15] > np.float32(0.0):
-                # _fragment wrote the mirror record's fields at column n_rec.
-                rec[BR_WEIGHT, n_rec] = w * f[15]
-                rec_x[n_rec] = x
-                n_rec += 1
-            r += w * f[0]
-            g += w * f[1]
-            b += w * f[2]
-            cov += w
-            depth = min(depth, f[3])
-            anx += w * f[4]
-            any_ += w * f[5]
-            anz += w * f[6]
-            au += w * f[7]
-            av += w * f[8]
-            aar += w * f[9]
-            aag += w * f[10]
-            aab += w * f[11]
-            au1 += w * f[12]
-            av1 += w * f[13]
-            amip += w * f[14]
-        rest = np.float32(1.0) - cov
-        if f_bg is not None and env_bg and rest > np.float32(0.0):
-            # The environment seen through the pixel centre, filtered over the pixel.
-            ox_, oy_, oz_, ddx_, ddy_, ddz_ = _ray(rays, x + 0.5, y + 0.5)
-            dl = math.sqrt(ddx_ * ddx_ + ddy_ * ddy_ + ddz_ * ddz_)
-            cone = math.sqrt(rays[4, 0] ** 2 + rays[4, 1] ** 2 + rays[4, 2] ** 2) / dl
-            # Deferred like the reflections: the batch adds rest times it.
-            col = bg0 + n_bg
-            rec[BR_X, col] = ddx_
-            rec[BR_Y, col] = ddy_
-            rec[BR_Z, col] = ddz_
-            rec[BR_CONE, col] = cone
-            rec[BR_WEIGHT, col] = rest
-            rec_x[col] = x
-            n_bg += 1
-            beauty[y, x, 0] = r
-            beauty[y, x, 1] = g
-            beauty[y, x, 2] = b
-        else:
-            beauty[y, x, 0] = r + rest * bg_r
-            beauty[y, x, 1] = g + rest * bg_g
-            beauty[y, x, 2] = b + rest * bg_b
-        alpha[y, x] = cov
-        if want_depth:
-            aov_depth[y, x] = depth if cov > np.float32(0.0) else np.float32(0.0)
-        if want_normal:
-            aov_normal[y, x, 0] = anx
-            aov_normal[y, x, 1] = any_
-            aov_normal[y, x, 2] = anz
-        if want_uv:
-            aov_uv[y, x, 0] = au
-            aov_uv[y, x, 1] = av
-        if want_albedo:
-            aov_albedo[y, x, 0] = aar
-            aov_albedo[y, x, 1] = aag
-            aov_albedo[y, x, 2] = aab
-        if want_uv1:
-            aov_uv1[y, x, 0] = au1
-            aov_uv1[y, x, 1] = av1
-        if want_mip:
-            aov_mip[y, x] = amip
-        if want_shadow and aov_shadow.shape[0] > 0:
-            for i in range(n_lights):
-                aov_shadow[y, x, i] = shadow_acc[i]
-        if want_test:
-            for c in range(3):
-                aov_test[y, x, c] = test_acc[c]
-        if extra:
-            if aov_ngeom.shape[0] > 0:
-                for c in range(3):
-                    aov_ngeom[y, x, c] = extra_acc[c]
-            if aov_tangent.shape[0] > 0:
-                for c in range(3):
-                    aov_tangent[y, x, c] = extra_acc[3 + c]
-            if aov_height.shape[0] > 0:
-                aov_height[y, x] = extra_acc[6]
-            if aov_refl.shape[0] > 0:
-                for c in range(3):
-                    aov_refl[y, x, c] = extra_acc[8 + c]
-            if aov_npert.shape[0] > 0:
-                aov_npert[y, x, 0] = anx
-                aov_npert[y, x, 1] = any_
-                aov_npert[y, x, 2] = anz
-    # The row's mirror reflections, then its background, each looked up together.
-    if f_refl is not None or f_bg is not None:
-        _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays,
-                     scratch[4][thread], scratch[5][thread], beauty, y)
 
 
 @device_kernel
