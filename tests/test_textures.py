@@ -493,3 +493,20 @@ def test_eight_bit_images_keep_their_codes_and_decode_through_the_table(tmp_path
     table = srgb8_to_linear_table()
     assert np.array_equal(table[codes], _srgb_to_linear_exact(ref))
     assert table[0] == 0.0 and table[255] == 1.0
+
+
+def test_a_process_reuses_a_texture_table_until_a_file_changes(tmp_path):
+    # Re-rendering a scene reuses its decoded textures (and MIP levels); a rewritten file,
+    # even one of the same size within the same clock tick, is decoded again.
+    write_with_oiio(tmp_path / "c.png", np.array([[[10, 20, 30]]], np.uint8), oiio.UINT8)
+    scene = make_scene(tmp_path, [Texture(name="c", file=tmp_path / "c.png",
+                                          colorspace="linear")])
+    first = load_scene_textures(scene, ["c"])
+    assert load_scene_textures(scene, ["c"]) is first
+    write_with_oiio(tmp_path / "c.png", np.array([[[10, 20, 31]]], np.uint8), oiio.UINT8)
+    again = load_scene_textures(scene, ["c"])
+    assert again is not first
+    assert again.data[2] == np.float32(31) * np.float32(1.0 / 255.0)  # texel (0, 0), blue
+    changed = make_scene(tmp_path, [Texture(name="c", file=tmp_path / "c.png",
+                                            colorspace="linear", filter="nearest")])
+    assert load_scene_textures(changed, ["c"]) is not again  # any key of the texture counts

@@ -37,7 +37,10 @@ Rows ``0 .. len(table) - 1`` are the textures, in ``names`` order; level rows co
 from __future__ import annotations
 
 import enum
+import hashlib
 import logging
+import os
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -311,14 +314,64 @@ def _data_only_textures(scene) -> set[str]:
     return data - colour
 
 
+# The last few texture tables a process built, by what they were built from: re-rendering a
+# scene (a sweep, a benchmark, the render server) reuses its decoded textures and MIP levels,
+# as an OpenGL program keeps its textures on the GPU between frames. The tables are read-only
+# to every consumer. S1 of ../shared/peers: 45 ms of a 130 ms warm render was its checker.
+_TABLES: OrderedDict = OrderedDict()
+_KEEP_TABLES = 4
+
+
+def _stamp(path) -> tuple | None:
+    """(size, mtime, content hash) of a file, so that an edited texture file is read again.
+    The hash: a file rewritten within one clock tick keeps its mtime (and often its size);
+    hashing costs ~1 ms per MB, far less than decoding the image."""
+    if path is None:
+        return None
+    try:
+        st = os.stat(path)
+        with open(path, "rb") as f:
+            digest = hashlib.blake2b(f.read(), digest_size=16).hexdigest()
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns, digest
+
+
+def _table_key(scene, names, data_only) -> tuple | None:
+    parts = []
+    for name in names:
+        texture = scene.textures.get(name)
+        if texture is None:
+            return None  # an error to report: build (and raise) as usual
+        synth = getattr(texture, "synth", None)
+        source = texture.file if texture.file is not None else (
+            synth.sample if synth is not None else None)
+        parts.append((name, texture, name in data_only, _stamp(source)))
+    return tuple(parts)
+
+
 def load_scene_textures(scene, names) -> TextureTable:
     """Decode the scene's textures ``names`` (in that order, duplicates dropped) into a table.
 
     Each file is read once and each (file, decoding) pair decoded once, however many textures
-    share them; each checker is generated once.
+    share them; each checker is generated once. A table built in this process from the same
+    texture definitions and unchanged files is reused (see _TABLES).
     """
     names = list(dict.fromkeys(names))
     data_only = _data_only_textures(scene)
+    key = _table_key(scene, names, data_only)
+    if key is not None and key in _TABLES:
+        _TABLES.move_to_end(key)
+        return _TABLES[key]
+    table = _build_scene_textures(scene, names, data_only)
+    if key is not None:
+        _TABLES[key] = table
+        while len(_TABLES) > _KEEP_TABLES:
+            _TABLES.popitem(last=False)
+    return table
+
+
+def _build_scene_textures(scene, names, data_only) -> TextureTable:
     images: dict[str, object] = {}
     decoded: dict[tuple, np.ndarray] = {}
     entries = []
