@@ -929,6 +929,11 @@ class _Parts:
 
 _CACHE: dict[tuple, _Parts] = {}
 _CACHE_LIMIT = 8  # sources kept in memory; a render uses one or two
+# The packed kernel arrays of the last few (source, orientation, intensity): re-rendering a
+# scene skips the 5.5 ms pack of S2's 1024x512 map (the OpenGL peer uploads it once). The
+# arrays are read-only to the kernels.
+_PACKED: dict[tuple, tuple] = {}
+_PACKED_LIMIT = 4
 
 
 def _rotation_part(m) -> np.ndarray:
@@ -1061,7 +1066,16 @@ def build_envmap(source, mapping: str = "latlong", *, rotate: float = 0.0,
                           else _rotation_part(camera_from_world))
     else:
         map_from_world = em.rotation_y(rotate).T
-    data, info = _pack(parts, map_from_world, intensity, levels)
+    packed_key = None if cache_key is None else (
+        cache_key, np.asarray(map_from_world, np.float64).tobytes(), float(intensity))
+    packed = _PACKED.get(packed_key) if packed_key is not None else None
+    if packed is None:
+        packed = _pack(parts, map_from_world, intensity, levels)
+        if packed_key is not None:
+            if len(_PACKED) >= _PACKED_LIMIT:
+                _PACKED.pop(next(iter(_PACKED)))
+            _PACKED[packed_key] = packed
+    data, info = packed
     sh_map = parts.sh_map * float(intensity)
     sh = em.sh9_rotate(sh_map, map_from_world).astype(np.float32)
     return EnvMap(data=data, info=info, sh=sh, mapping=mapping, roughness_levels=levels,

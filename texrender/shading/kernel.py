@@ -492,17 +492,25 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
         qz = pz
     # Tangent frame of the front side: t along +u, b along +v (vertex tangents carry the
     # handedness, so mirrored uvs work). Degenerate tangents fall back to any perpendicular.
-    tax = b0 * tangents[i0, 0] + b1 * tangents[i1, 0] + b2 * tangents[i2, 0]
-    tay = b0 * tangents[i0, 1] + b1 * tangents[i1, 1] + b2 * tangents[i2, 1]
-    taz = b0 * tangents[i0, 2] + b1 * tangents[i1, 2] + b2 * tangents[i2, 2]
-    hand = 1.0 if tangents[i0, 3] >= 0.0 else -1.0
-    dn_ = tax * nx + tay * ny + taz * nz
-    fx, fy, fz = _perpendicular(nx, ny, nz)
-    tax, tay, taz = _normalize(tax - dn_ * nx, tay - dn_ * ny, taz - dn_ * nz, fx, fy, fz)
-    bbx, bby, bbz = _cross(nx, ny, nz, tax, tay, taz)
-    bbx *= hand
-    bby *= hand
-    bbz *= hand
+    # Only normal maps, bump maps and the tangent AOV read it.
+    tax = 0.0
+    tay = 0.0
+    taz = 0.0
+    bbx = 0.0
+    bby = 0.0
+    bbz = 0.0
+    if f_nmap is not None or f_bump is not None or extra:
+        tax = b0 * tangents[i0, 0] + b1 * tangents[i1, 0] + b2 * tangents[i2, 0]
+        tay = b0 * tangents[i0, 1] + b1 * tangents[i1, 1] + b2 * tangents[i2, 1]
+        taz = b0 * tangents[i0, 2] + b1 * tangents[i1, 2] + b2 * tangents[i2, 2]
+        hand = 1.0 if tangents[i0, 3] >= 0.0 else -1.0
+        dn_ = tax * nx + tay * ny + taz * nz
+        fx, fy, fz = _perpendicular(nx, ny, nz)
+        tax, tay, taz = _normalize(tax - dn_ * nx, tay - dn_ * ny, taz - dn_ * nz, fx, fy, fz)
+        bbx, bby, bbz = _cross(nx, ny, nz, tax, tay, taz)
+        bbx *= hand
+        bby *= hand
+        bbz *= hand
     m = tri_material[tri]
     bumped = False
     height = 0.0
