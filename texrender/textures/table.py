@@ -347,7 +347,12 @@ def _table_key(scene, names, data_only) -> tuple | None:
         source = texture.file if texture.file is not None else (
             synth.sample if synth is not None else None)
         parts.append((name, texture, name in data_only, _stamp(source)))
-    return tuple(parts)
+    key = tuple(parts)
+    try:
+        hash(key)
+    except TypeError:
+        return None  # a duck-typed texture record (tests, scripts): build without caching
+    return key
 
 
 def load_scene_textures(scene, names) -> TextureTable:
