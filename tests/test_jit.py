@@ -28,3 +28,28 @@ def test_orchestration_code_does_not_invalidate_the_cache():
 def test_cache_dir_is_named_after_the_hash():
     assert jit.CACHE_DIR.name == f"src-{kernel_cache._source_hash()}"
 
+
+
+def test_run_shares_gives_every_item_to_exactly_one_worker():
+    import numba
+    import numpy as np
+
+    @numba.njit(nogil=True)
+    def mark(first, step, worker, out, hits):
+        for i in range(first, out.shape[0], step):
+            out[i] = worker
+            hits[i] += 1
+
+    for threads in (1, 2):
+        old = numba.get_num_threads()
+        jit.set_threads(threads)
+        try:
+            for n in (1, 2, 7, 90):
+                out = np.full(n, -1, np.int64)
+                hits = np.zeros(n, np.int64)
+                jit.run_shares(mark, n, out, hits)
+                assert (hits == 1).all()
+                workers = min(threads, n, numba.config.NUMBA_NUM_THREADS)
+                assert out.tolist() == [i % workers for i in range(n)]
+        finally:
+            jit.set_threads(old)

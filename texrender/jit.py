@@ -125,5 +125,37 @@ def set_threads(n: int | None) -> int:
     return numba.get_num_threads()
 
 
+_POOL = None  # worker threads for run_shares, made on first use
+
+
+def run_shares(fn, n_items: int, *args) -> None:
+    """Run ``fn(first, step, worker, *args)`` on up to ``numba.get_num_threads()`` workers:
+    worker w handles items w, w + step, ... of ``n_items`` (a static round-robin split), the
+    caller's thread being worker 0. ``fn`` is a serial nogil kernel whose items own their
+    output, so the result does not depend on the split; ``worker`` indexes per-thread scratch
+    (sized by NUMBA_NUM_THREADS).
+
+    Used instead of a ``prange`` for kernels that take nested tuples of arrays or big bodies:
+    numba's parfor passes and gufunc wrapper over them cost seconds of every cold compile
+    (the shading pass: 6-8 s per variant).
+    """
+    global _POOL
+    threads = max(1, min(numba.get_num_threads(), int(n_items)))
+    if threads == 1:
+        fn(0, 1, 0, *args)
+        return
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=max(1, numba.config.NUMBA_NUM_THREADS - 1),
+                                   thread_name_prefix="texrender")
+    others = [_POOL.submit(fn, w, threads, w, *args) for w in range(1, threads)]
+    try:
+        fn(0, threads, 0, *args)
+    finally:
+        for job in others:
+            job.result()
+
+
 ROW_BLOCK = 8
 """Rows per block of an image loop that hands out blocks to worker threads round-robin."""

@@ -31,9 +31,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id
 
-from texrender.jit import exact_kernel, inline_kernel, kernel, parallel_kernel, prange
+from texrender.jit import exact_kernel, inline_kernel, kernel
 
 SUBPIXEL_BITS = 8
 SUBPIXEL = 1 << SUBPIXEL_BITS  # fixed-point steps per pixel
@@ -105,10 +104,11 @@ def _project(x, y, z, w, width, height):
     return ix, iy, np.float32(z / w)
 
 
-@parallel_kernel
-def vertex_kernel(positions, m, width, height, guard, vtx, vz):
+@kernel
+def vertex_kernel(first, step, thread, positions, m, width, height, guard, vtx, vz):
     """Per vertex: outcode, and for vertices inside the guard band the screen position and
-    depth (else 0). Flat views and no branches: the loop vectorises."""
+    depth (else 0). Flat views and no branches: the loop vectorises. This call does blocks
+    ``first, first + step, ...`` of VERTEX_BLOCK vertices (jit.run_shares)."""
     n = vz.shape[0]
     pos = positions.reshape(-1)
     out = vtx.reshape(-1)
@@ -116,7 +116,7 @@ def vertex_kernel(positions, m, width, height, guard, vtx, vz):
     m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
     m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
     m30, m31, m32, m33 = m[3, 0], m[3, 1], m[3, 2], m[3, 3]
-    for b in prange((n + VERTEX_BLOCK - 1) // VERTEX_BLOCK):
+    for b in range(first, (n + VERTEX_BLOCK - 1) // VERTEX_BLOCK, step):
         lo = b * VERTEX_BLOCK
         hi = _min(lo + VERTEX_BLOCK, n)
         p = pos[3 * lo:3 * hi]
@@ -296,11 +296,12 @@ def _status_block(sc, cull, status, n, width, height, span, pattern, n_samples, 
         status[q] = _DROP if bad else k
 
 
-@parallel_kernel
-def bin_count_kernel(indices, vtx, tri_cull, width, height, pattern, span, tiles_x, tiny,
-                     chunk, scratch, counts, tri_tile):
+@kernel
+def bin_count_kernel(first, step, thread, indices, vtx, tri_cull, width, height, pattern, span,
+                     tiles_x, tiny, chunk, scratch, counts, tri_tile):
     """Per chunk of `chunk` triangles: triangles per tile (counts[c, tile]) and each
     triangle's binning status or single tile (tri_tile[t]). scratch is (threads, 7, BIN_BLOCK).
+    This call does chunks ``first, first + step, ...`` on worker ``thread`` (jit.run_shares).
 
     counts has COUNT_EXTRA more columns than tiles: a spare one that absorbs the increments of
     unbinned triangles (so the common single-tile case has no branch on the status), then the
@@ -309,8 +310,8 @@ def bin_count_kernel(indices, vtx, tri_cull, width, height, pattern, span, tiles
     n = indices.shape[0]
     spare = counts.shape[1] - COUNT_EXTRA
     n_samples = pattern.shape[0]
-    for c in prange(counts.shape[0]):
-        sc = scratch[get_thread_id()]
+    for c in range(first, counts.shape[0], step):
+        sc = scratch[thread]
         row = counts[c]
         row[:] = 0
         drawn = 0
@@ -343,13 +344,14 @@ def bin_count_kernel(indices, vtx, tri_cull, width, height, pattern, span, tiles
         row[spare + 2] = clipped
 
 
-@parallel_kernel
-def bin_fill_kernel(indices, vtx, tri_tile, width, height, span, tiles_x, chunk, cursor,
-                    tile_list):
+@kernel
+def bin_fill_kernel(first, step, thread, indices, vtx, tri_tile, width, height, span, tiles_x,
+                    chunk, cursor, tile_list):
     """Fill tile lists; chunk c writes from cursor[c, tile], so each list is in triangle order
-    whatever the chunk count (and so whatever the thread count)."""
+    whatever the chunk count (and so whatever the thread count). This call does chunks
+    ``first, first + step, ...`` (jit.run_shares)."""
     n = indices.shape[0]
-    for c in prange(cursor.shape[0]):
+    for c in range(first, cursor.shape[0], step):
         lo = c * chunk
         hi = _min(lo + chunk, n)
         idx = indices[lo:hi]
@@ -867,11 +869,15 @@ def _draw_triangle(X0, Y0, X1, Y1, X2, Y2, z0, z1, z2, tri, tx0, tx1, ty0, ty1, 
                             with_ids)
 
 
-@parallel_kernel
-def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, tile_list,
-                  tiles_x, width, height, pattern, span, tiny, short, scratch, depth, ids,
-                  linear, base, c2):
+@kernel
+def raster_kernel(first, step, thread, indices, vtx, vz, piece_xy, piece_z, piece_tri,
+                  tile_start, tile_list, tiles_x, width, height, pattern, span, tiny, short,
+                  scratch, depth, ids, linear, base, c2):
     """Clear each tile of depth/ids to 0 / -1, then rasterize its binned triangles.
+
+    This call does tiles ``first, first + step, ...`` on worker ``thread`` (its scratch row);
+    jit.run_shares runs one call per thread (a prange here cost seconds of every cold compile
+    in the parfor passes). Tiles own their pixels: any split gives the same buffers.
 
     depth/ids are (H, W * S) views of the (H, W, S) buffers; scratch is the five per-thread
     arrays described above, (threads, RASTER_BLOCK * fields). A tile-list entry r < n_tris is
@@ -897,7 +903,7 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
     small_path = (tiny & 2) != 0 and n_samples == 1
     depth_only = linear[LIN_MODE] != 0.0
     with_ids = not depth_only
-    for tile in prange(n_tiles):
+    for tile in range(first, n_tiles, step):
         tx0 = (tile % tiles_x) * TILE
         ty0 = (tile // tiles_x) * TILE
         tx1 = _min(tx0 + TILE, width) - 1
@@ -910,7 +916,6 @@ def raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, ti
                 clear_i = ids[py, tx0 * n_samples:(tx1 + 1) * n_samples]
                 for q in range(clear_i.shape[0]):
                     clear_i[q] = -1
-        thread = get_thread_id()
         gi = scratch[0][thread]
         gz = scratch[1][thread]
         ti = scratch[2][thread]

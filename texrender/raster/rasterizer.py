@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from texrender.jit import run_shares
 from texrender.raster import kernels as K
 
 # D3D11 standard multisample patterns, in 1/16 pixel from the pixel centre (x right, y down).
@@ -165,7 +166,8 @@ def _draw(positions, indices, clip_from_world, width, height, samples, tri_cull,
 
     vtx = np.empty((positions.shape[0], 4), dtype=np.int32)
     vz = np.empty(positions.shape[0], dtype=np.float32)
-    K.vertex_kernel(positions, m, width, height, guard, vtx, vz)
+    run_shares(K.vertex_kernel, -(-positions.shape[0] // K.VERTEX_BLOCK), positions, m, width,
+               height, guard, vtx, vz)
 
     tiles_x = -(-width // K.TILE)
     tiles_y = -(-height // K.TILE)
@@ -176,9 +178,9 @@ def _draw(positions, indices, clip_from_world, width, height, samples, tri_cull,
     n_chunks = -(-n_tris // chunk)
     counts = np.empty((n_chunks, n_tiles + K.COUNT_EXTRA), dtype=np.int64)
     tri_tile = np.empty(n_tris, dtype=np.int32)
-    K.bin_count_kernel(indices, vtx, tri_cull, width, height, pattern, span, tiles_x, _TINY,
-                       chunk, np.empty((threads, 7, K.BIN_BLOCK), dtype=np.int32), counts,
-                       tri_tile)
+    run_shares(K.bin_count_kernel, n_chunks, indices, vtx, tri_cull, width, height, pattern,
+               span, tiles_x, _TINY, chunk, np.empty((threads, 7, K.BIN_BLOCK), dtype=np.int32),
+               counts, tri_tile)
     drawn = int(counts[:, n_tiles + 1].sum())
     n_clip = int(counts[:, n_tiles + 2].sum())
     counts = counts[:, :n_tiles]
@@ -201,8 +203,8 @@ def _draw(positions, indices, clip_from_world, width, height, samples, tri_cull,
     np.cumsum(counts.sum(axis=0) + piece_counts, out=tile_start[1:])
     cursor = tile_start[:-1] + np.cumsum(counts, axis=0) - counts
     tile_list = np.empty(int(tile_start[-1]), dtype=np.uint32)
-    K.bin_fill_kernel(indices, vtx, tri_tile, width, height, span, tiles_x, chunk, cursor,
-                      tile_list)
+    run_shares(K.bin_fill_kernel, n_chunks, indices, vtx, tri_tile, width, height, span,
+               tiles_x, chunk, cursor, tile_list)
     if n_pieces:
         K.bin_pieces_kernel(piece_xy, n_pieces, width, height, span, tiles_x, piece_counts,
                             tile_start[1:] - piece_counts, tile_list, n_tris)
@@ -215,7 +217,7 @@ def _draw(positions, indices, clip_from_world, width, height, samples, tri_cull,
                       np.empty((threads, block * K._TZ), dtype=np.float32))
     # Bit 1: the one-sample small path, whose int32 flat buffer indices need W * H < 2**31.
     tiny = _TINY | (2 if _TINY and width * height < 2**31 else 0)
-    K.raster_kernel(indices, vtx, vz, piece_xy, piece_z, piece_tri, tile_start, tile_list,
-                    tiles_x, width, height, pattern, span, tiny, _SHORT_ROW, raster_scratch,
-                    depth, ids, linear, base, c2)
+    run_shares(K.raster_kernel, n_tiles, indices, vtx, vz, piece_xy, piece_z, piece_tri,
+               tile_start, tile_list, tiles_x, width, height, pattern, span, tiny, _SHORT_ROW,
+               raster_scratch, depth, ids, linear, base, c2)
     return n_tris, drawn + n_pieces, n_clip

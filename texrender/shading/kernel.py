@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from texrender.jit import ROW_BLOCK, device_kernel, inline_kernel, kernel
+from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel, run_shares,
+                           set_threads)
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -1029,19 +1030,10 @@ def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env
     passes and gufunc wrapper (bench/bench_compile.py); the split is the same static
     round-robin of row blocks either way.
     """
-    args = (ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags, out,
-            scratch) + variant_args(variant)
-    threads = max(1, min(int(threads), (ids.shape[0] + ROW_BLOCK - 1) // ROW_BLOCK))
-    if threads == 1:
-        shade_rows(0, 1, 0, *args)
-        return
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=threads - 1) as pool:
-        others = [pool.submit(shade_rows, t, threads, t, *args) for t in range(1, threads)]
-        shade_rows(0, threads, 0, *args)
-        for job in others:
-            job.result()
+    set_threads(threads)
+    n_blocks = (ids.shape[0] + ROW_BLOCK - 1) // ROW_BLOCK
+    run_shares(shade_rows, n_blocks, ids, offsets, rays, geom, mats, lights, tex, params,
+               shadow, env, flags, out, scratch, *variant_args(variant))
 
 
 @device_kernel
