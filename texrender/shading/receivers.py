@@ -12,17 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from texrender.jit import kernel, parallel_kernel, prange
+from texrender.jit import kernel, run_shares
 
 
-@parallel_kernel
-def _bounds_rows(depth, maps, lo, hi, counts):
+@kernel
+def _bounds_rows(first, step, thread, depth, maps, lo, hi, counts):
     """Row y's covered pixels (nearest sample): their count, and per view k the bounds of
     their positions under maps[k] = view_k @ world_from_clip (projective; its w row is the
     same for every affine view). Accumulators stay in registers: one sweep of the row per
-    view, the pixel re-read from cache."""
+    view, the pixel re-read from cache. Rows first, first + step, ... (jit.run_shares)."""
     height, width, n_samples = depth.shape
-    for y in prange(height):
+    for y in range(first, height, step):
         ny = 1.0 - (y + 0.5) / height * 2.0
         zrow = depth[y]
         c = 0
@@ -79,7 +79,7 @@ def visible_bounds(depth: np.ndarray, clip_from_world: np.ndarray, views: np.nda
     lo = np.empty((height, k, 3), dtype=np.float64)
     hi = np.empty_like(lo)
     counts = np.empty(height, dtype=np.int64)
-    _bounds_rows(depth, maps, lo, hi, counts)
+    run_shares(_bounds_rows, height, depth, maps, lo, hi, counts)
     return int(counts.sum()), lo.min(axis=0), hi.max(axis=0)
 
 
@@ -127,11 +127,13 @@ def _window_max_z(pts, n, buf, x0, x1, y0, y1):
     return z
 
 
-@parallel_kernel
-def _casters_max_z(positions, indices, m, x0, x1, y0, y1, out):
+@kernel
+def _casters_max_z(first, step, thread, positions, indices, m, x0, x1, y0, y1, out):
+    """out[c]: the largest z of chunk c's triangles over the window (chunks first, first +
+    step, ...: jit.run_shares)."""
     n_tris = indices.shape[0]
     chunks = out.shape[0]
-    for c in prange(chunks):
+    for c in range(first, chunks, step):
         pts = np.empty((8, 3), dtype=np.float64)  # a triangle clipped by 4 planes: <= 7
         buf = np.empty((8, 3), dtype=np.float64)
         best = -np.inf
@@ -154,7 +156,8 @@ def casters_max_z(positions, indices, view, x0, x1, y0, y1) -> float:
     if indices.shape[0] == 0:
         return -np.inf
     out = np.empty(-(-indices.shape[0] // _CHUNK), dtype=np.float64)
-    _casters_max_z(np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3), indices,
-                   np.ascontiguousarray(view, dtype=np.float64), float(x0), float(x1),
-                   float(y0), float(y1), out)
+    run_shares(_casters_max_z, out.shape[0],
+               np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3), indices,
+               np.ascontiguousarray(view, dtype=np.float64), float(x0), float(x1), float(y0),
+               float(y1), out)
     return float(out.max())

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from texrender.jit import kernel, parallel_kernel, prange
+from texrender.jit import kernel, run_shares
 
 TILE = 16          # texels per block side (2^TILE_SHIFT). On the example's 2048^2 map, 2
                    # threads: 8 -> 5.1 ms for the bounds, 16 -> 3.2 ms, 32 -> 2.5 ms; lookups
@@ -47,15 +47,20 @@ def tile_centre(b, res):
     return min(max(b * TILE + TILE // 2, 1), res - 2)
 
 
-@parallel_kernel
-def tile_bounds(depth, apron, empty, out):
+def tile_bounds(depth, apron, empty, out) -> None:
     """Fill ``out`` (float32, tile_count(res)^2 * TILE_FLOATS) from the (res, res) ``depth``.
 
     Each row of blocks is one work item writing only its own floats: the result does not
-    depend on the thread count."""
+    depend on the thread count (jit.run_shares splits the rows over the threads)."""
+    run_shares(_tile_bounds_rows, tile_count(depth.shape[0]), depth, apron, empty, out)
+
+
+@kernel
+def _tile_bounds_rows(first, step, thread, depth, apron, empty, out):
+    """tile_bounds for block rows first, first + step, ..."""
     res = depth.shape[0]
     nt = tile_count(res)
-    for by in prange(nt):
+    for by in range(first, nt, step):
         cy = tile_centre(by, res)
         y0 = max(by * TILE - apron, 0)
         y1 = min(by * TILE + TILE + apron, res)
