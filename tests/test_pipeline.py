@@ -238,3 +238,21 @@ def test_render_camera_looking_straight_down_with_parallel_up(up):
     })
     result = texrender.render(scene)
     np.testing.assert_allclose(result.image, 0.5, rtol=1e-6)
+
+
+def test_a_process_reuses_scene_geometry_until_an_object_or_mesh_file_changes(tmp_path):
+    from texrender import pipeline
+
+    mesh = tmp_path / "tri.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    text = ('[render]\nwidth = 8\nheight = 8\n[camera]\neye = [0.0, 0.0, 3.0]\n'
+            '[materials.m]\n[[objects]]\nfile = "tri.obj"\nmaterial = "m"\n')
+    (tmp_path / "s.toml").write_text(text)
+    scene = texrender.load_scene(tmp_path / "s.toml")
+    first = pipeline._scene_geometry(scene, None)
+    assert pipeline._scene_geometry(texrender.load_scene(tmp_path / "s.toml"), None) is first
+    mesh.write_text("v 0 0 0\nv 2 0 0\nv 0 1 0\nf 1 2 3\n")  # same size, maybe same mtime
+    edited = pipeline._scene_geometry(texrender.load_scene(tmp_path / "s.toml"), None)
+    assert edited is not first and edited.positions[1, 0] == 2.0
+    moved = texrender.load_scene(tmp_path / "s.toml", {"objects[0].translate": [1, 0, 0]})
+    assert pipeline._scene_geometry(moved, None).positions[1, 0] == 3.0

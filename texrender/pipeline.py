@@ -6,6 +6,7 @@ Each stage is timed; the timings, triangle and pixel counts become ``RenderResul
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from contextlib import contextmanager
 
 import numba
@@ -23,6 +24,7 @@ from texrender.shading import shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
+from texrender.filestamp import file_stamp
 from texrender.shading.kernel import check_variant, shade_image
 from texrender.textures import load_scene_textures
 
@@ -86,6 +88,34 @@ def _check_uv_sets(scene: Scene, geom) -> None:
                                  file=scene.path, key=f"materials.{material.name}.{suffix}")
 
 
+# The last few scene geometries a process built, by the objects, the material order and the
+# mesh files' content: re-rendering a scene reuses them (3 ms of S2's 30 ms warm render), as
+# an OpenGL program keeps its vertex buffers. Read-only to every pass. Scenes with displaced
+# objects are not cached: their tessellation depends on the camera and the height texture.
+_GEOMETRY: OrderedDict = OrderedDict()
+_KEEP_GEOMETRY = 4
+
+
+def _scene_geometry(scene: Scene, displace):
+    if any(scene.materials[o.material].displacement is not None for o in scene.objects
+           if o.material in scene.materials):
+        return build_scene_geometry(scene, displace)
+    key = (str(scene.directory), tuple(scene.objects), tuple(scene.materials),
+           tuple(file_stamp(o.file) for o in scene.objects))
+    try:
+        hash(key)
+    except TypeError:
+        return build_scene_geometry(scene, displace)
+    if key in _GEOMETRY:
+        _GEOMETRY.move_to_end(key)
+        return _GEOMETRY[key]
+    geom = build_scene_geometry(scene, displace)
+    _GEOMETRY[key] = geom
+    while len(_GEOMETRY) > _KEEP_GEOMETRY:
+        _GEOMETRY.popitem(last=False)
+    return geom
+
+
 def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_compile=None):
     """Render ``scene`` following ``plan``; returns a RenderResult.
 
@@ -135,7 +165,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress):
         return out
 
     with timer("geometry"):
-        geom = build_scene_geometry(scene, displace)
+        geom = _scene_geometry(scene, displace)
         _check_uv_sets(scene, geom)
     with timer("raster"):
         tri_cull = geom.object_cull[geom.tri_object] if geom.triangle_count else \

@@ -37,15 +37,14 @@ Rows ``0 .. len(table) - 1`` are the textures, in ``names`` order; level rows co
 from __future__ import annotations
 
 import enum
-import hashlib
 import logging
-import os
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from texrender.errors import ImageError, SceneError
+from texrender.filestamp import file_stamp
 from texrender.textures.color import srgb8_to_linear_table, srgb_to_linear
 from texrender.textures.image_io import load_image
 from texrender.textures.mip import downsample, level_sizes
@@ -322,21 +321,6 @@ _TABLES: OrderedDict = OrderedDict()
 _KEEP_TABLES = 4
 
 
-def _stamp(path) -> tuple | None:
-    """(size, mtime, content hash) of a file, so that an edited texture file is read again.
-    The hash: a file rewritten within one clock tick keeps its mtime (and often its size);
-    hashing costs ~1 ms per MB, far less than decoding the image."""
-    if path is None:
-        return None
-    try:
-        st = os.stat(path)
-        with open(path, "rb") as f:
-            digest = hashlib.blake2b(f.read(), digest_size=16).hexdigest()
-    except OSError:
-        return None
-    return st.st_size, st.st_mtime_ns, digest
-
-
 def _table_key(scene, names, data_only) -> tuple | None:
     parts = []
     for name in names:
@@ -346,7 +330,7 @@ def _table_key(scene, names, data_only) -> tuple | None:
         synth = getattr(texture, "synth", None)
         source = texture.file if texture.file is not None else (
             synth.sample if synth is not None else None)
-        parts.append((name, texture, name in data_only, _stamp(source)))
+        parts.append((name, texture, name in data_only, file_stamp(source)))
     key = tuple(parts)
     try:
         hash(key)
