@@ -1,7 +1,10 @@
 """The one place numba options live.
 
 Every kernel in texrender is decorated with :data:`kernel` (serial) or :data:`parallel_kernel`
-(``prange`` loops over work items that own their output: screen tiles, rows, texels).
+(``prange`` loops over work items that own their output: screen tiles, rows, texels). The big
+passes (shading, raster, shadow bounds) are serial nogil kernels that :func:`run_shares`
+calls once per worker thread: as prange kernels over nested tuples of arrays, numba's parfor
+passes cost seconds of every cold compile.
 
 Caching
 -------
@@ -55,10 +58,6 @@ empty cache: 190 s with IR-level inlining, 95 s with this, the same images and s
 
 parallel_kernel = numba.njit(parallel=True, **_OPTIONS)
 """Kernel whose outer loop is a ``numba.prange`` over independent work items."""
-
-parallel_device_kernel = numba.njit(parallel=True, _nrt=False, **_OPTIONS)
-"""A parallel kernel without reference counting, for per-pixel loops that pass many arrays
-to inlined device functions (see device_kernel): it must not allocate; scratch comes in."""
 
 exact_kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 """Serial kernel without fastmath: IEEE operations in source order (no FMA contraction, no
