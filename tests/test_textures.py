@@ -510,3 +510,20 @@ def test_a_process_reuses_a_texture_table_until_a_file_changes(tmp_path):
     changed = make_scene(tmp_path, [Texture(name="c", file=tmp_path / "c.png",
                                             colorspace="linear", filter="nearest")])
     assert load_scene_textures(changed, ["c"]) is not again  # any key of the texture counts
+
+
+def test_recent_builds_keeps_the_last_used_and_builds_unhashable_keys_every_time():
+    from texrender.filestamp import RecentBuilds
+
+    built = []
+    cache = RecentBuilds(keep=2)
+
+    def get(key):
+        return cache.get(key, lambda: built.append(key) or f"v{len(built)}")
+
+    assert [get("a"), get("b"), get("a")] == ["v1", "v2", "v1"]
+    get("c")                  # evicts b, the least recently used
+    assert get("a") == "v1" and get("b") == "v4"
+    get(["x"]), get(["x"])    # unhashable: built each time, never kept
+    get(None)
+    assert built == ["a", "b", "c", "b", ["x"], ["x"], None]

@@ -109,7 +109,6 @@ class Features:
     aovs: frozenset[str] = frozenset()
 
     def shade_variant(self) -> ShadeVariant:
-        maps = bool(self.shadow_techniques & _MAP_TECHNIQUES)
         return ShadeVariant(
             shadow_maps=bool(self.shadow_techniques & _MAP_TECHNIQUES),
             local_maps=bool(self.map_projections & {"perspective", "cube"}),

@@ -20,3 +20,32 @@ def file_stamp(path) -> tuple | None:
     except OSError:
         return None
     return st.st_size, st.st_mtime_ns, digest
+
+
+class RecentBuilds:
+    """The last ``keep`` results of an expensive build, by a hashable key (least recently
+    used first out). ``get(key, build)`` returns the kept result or builds, keeps and returns
+    it; a key of None, or one that cannot be hashed (a duck-typed record), always builds.
+    The results are shared: callers must treat them as read-only."""
+
+    def __init__(self, keep: int):
+        from collections import OrderedDict
+
+        self.keep = keep
+        self._items = OrderedDict()
+
+    def get(self, key, build):
+        try:
+            hash(key)
+        except TypeError:
+            key = None
+        if key is None:
+            return build()
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        value = build()
+        self._items[key] = value
+        while len(self._items) > self.keep:
+            self._items.popitem(last=False)
+        return value

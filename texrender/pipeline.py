@@ -6,7 +6,6 @@ Each stage is timed; the timings, triangle and pixel counts become ``RenderResul
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from contextlib import contextmanager
 
 import numba
@@ -24,7 +23,7 @@ from texrender.shading import shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
-from texrender.filestamp import file_stamp
+from texrender.filestamp import RecentBuilds, file_stamp
 from texrender.shading.kernel import check_variant, shade_image
 from texrender.textures import load_scene_textures
 
@@ -92,8 +91,7 @@ def _check_uv_sets(scene: Scene, geom) -> None:
 # mesh files' content: re-rendering a scene reuses them (3 ms of S2's 30 ms warm render), as
 # an OpenGL program keeps its vertex buffers. Read-only to every pass. Scenes with displaced
 # objects are not cached: their tessellation depends on the camera and the height texture.
-_GEOMETRY: OrderedDict = OrderedDict()
-_KEEP_GEOMETRY = 4
+_GEOMETRY = RecentBuilds(keep=4)
 
 
 def _scene_geometry(scene: Scene, displace):
@@ -102,18 +100,7 @@ def _scene_geometry(scene: Scene, displace):
         return build_scene_geometry(scene, displace)
     key = (str(scene.directory), tuple(scene.objects), tuple(scene.materials),
            tuple(file_stamp(o.file) for o in scene.objects))
-    try:
-        hash(key)
-    except TypeError:
-        return build_scene_geometry(scene, displace)
-    if key in _GEOMETRY:
-        _GEOMETRY.move_to_end(key)
-        return _GEOMETRY[key]
-    geom = build_scene_geometry(scene, displace)
-    _GEOMETRY[key] = geom
-    while len(_GEOMETRY) > _KEEP_GEOMETRY:
-        _GEOMETRY.popitem(last=False)
-    return geom
+    return _GEOMETRY.get(key, lambda: build_scene_geometry(scene, displace))
 
 
 def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_compile=None):
@@ -241,7 +228,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress):
                      aov["normal_geometric"], aov["tangent"], aov["height"],
                      aov["normal_perturbed"], aov["reflection"]),
                     _shade_scratch(height, width, samples, len(scene.lights)),
-                    kernel_variant(features), threads_used)
+                    kernel_variant(features))
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:

@@ -17,8 +17,7 @@ import math
 
 import numpy as np
 
-from texrender.jit import (ROW_BLOCK, device_kernel, inline_kernel, kernel, run_shares,
-                           set_threads)
+from texrender.jit import ROW_BLOCK, device_kernel, inline_kernel, kernel, run_shares
 from texrender.shading import shadows as SH
 from texrender.shading import tables as T
 from texrender.geometry.bvh import STACK_SIZE, occluded
@@ -1021,8 +1020,9 @@ def check_variant(variant, mats, shadow_table, env_params, flags) -> None:
 
 
 def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env, flags, out,
-                scratch, variant, threads: int) -> None:
-    """Shade the whole image with ``threads`` workers (see :func:`shade_rows`).
+                scratch, variant) -> None:
+    """Shade the whole image with numba.get_num_threads() workers, as set by the pipeline's
+    set_threads (see :func:`shade_rows`).
 
     Python threads, not a numba ``prange``: shade_rows releases the GIL (nogil), so the
     workers run in parallel, and the kernel is a plain serial function. A prange kernel
@@ -1030,7 +1030,6 @@ def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env
     passes and gufunc wrapper (bench/bench_compile.py); the split is the same static
     round-robin of row blocks either way.
     """
-    set_threads(threads)
     n_blocks = (ids.shape[0] + ROW_BLOCK - 1) // ROW_BLOCK
     run_shares(shade_rows, n_blocks, ids, offsets, rays, geom, mats, lights, tex, params,
                shadow, env, flags, out, scratch, *variant_args(variant))

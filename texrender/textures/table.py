@@ -38,13 +38,12 @@ from __future__ import annotations
 
 import enum
 import logging
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from texrender.errors import ImageError, SceneError
-from texrender.filestamp import file_stamp
+from texrender.filestamp import RecentBuilds, file_stamp
 from texrender.textures.color import srgb8_to_linear_table, srgb_to_linear
 from texrender.textures.image_io import load_image
 from texrender.textures.mip import downsample, level_sizes
@@ -317,8 +316,7 @@ def _data_only_textures(scene) -> set[str]:
 # scene (a sweep, a benchmark, the render server) reuses its decoded textures and MIP levels,
 # as an OpenGL program keeps its textures on the GPU between frames. The tables are read-only
 # to every consumer. S1 of ../shared/peers: 45 ms of a 130 ms warm render was its checker.
-_TABLES: OrderedDict = OrderedDict()
-_KEEP_TABLES = 4
+_TABLES = RecentBuilds(keep=4)
 
 
 def _table_key(scene, names, data_only) -> tuple | None:
@@ -331,12 +329,7 @@ def _table_key(scene, names, data_only) -> tuple | None:
         source = texture.file if texture.file is not None else (
             synth.sample if synth is not None else None)
         parts.append((name, texture, name in data_only, file_stamp(source)))
-    key = tuple(parts)
-    try:
-        hash(key)
-    except TypeError:
-        return None  # a duck-typed texture record (tests, scripts): build without caching
-    return key
+    return tuple(parts)  # unhashable for a duck-typed record (tests): built, not kept
 
 
 def load_scene_textures(scene, names) -> TextureTable:
@@ -348,16 +341,8 @@ def load_scene_textures(scene, names) -> TextureTable:
     """
     names = list(dict.fromkeys(names))
     data_only = _data_only_textures(scene)
-    key = _table_key(scene, names, data_only)
-    if key is not None and key in _TABLES:
-        _TABLES.move_to_end(key)
-        return _TABLES[key]
-    table = _build_scene_textures(scene, names, data_only)
-    if key is not None:
-        _TABLES[key] = table
-        while len(_TABLES) > _KEEP_TABLES:
-            _TABLES.popitem(last=False)
-    return table
+    return _TABLES.get(_table_key(scene, names, data_only),
+                       lambda: _build_scene_textures(scene, names, data_only))
 
 
 def _build_scene_textures(scene, names, data_only) -> TextureTable:
