@@ -268,6 +268,9 @@ def test_the_kernel_refuses_a_variant_that_would_drop_a_used_effect():
     with pytest.raises(RenderError, match=r"shade\[plain\] lacks bump"):
         kernel.check_variant(ShadeVariant(), mats, table, env, 0)
     table[0, shadows.SH_TECH] = shadows.TECH_VSM
+    # A light whose pass was skipped keeps its technique but is inactive: no lookups.
+    assert kernel.required_switches(mats, table, env, 0) == {"bump"}
+    table[0, shadows.SH_ACTIVE] = 1
     assert kernel.required_switches(mats, table, env, 0) == {"bump", "shadow_maps", "vsm",
                                                              "local_maps"}
 
@@ -284,3 +287,24 @@ def test_full_variant_setting(monkeypatch):
     monkeypatch.setenv(VARIANT_ENV, "fastest")
     with pytest.raises(UsageError, match="TEXRENDER_SHADE_VARIANT='fastest'"):
         kernel_variant(f)
+
+
+def test_a_shadowed_light_whose_pass_is_skipped_needs_no_map_lookups(exact_variants):
+    # Found by tests/test_properties.py: the camera sees nothing, so the directional light's
+    # hard-shadow pass is skipped; its table row keeps the technique but no map (and no
+    # orthographic flag). The check of the variant against the tables must not count such a
+    # light as a perspective map the variant lacks.
+    from texrender.scene.loader import parse_scene
+
+    scene = parse_scene({
+        "render": {"width": 4, "height": 4, "samples": 1, "aovs": ["depth", "shadow"]},
+        "camera": {"type": "perspective", "eye": [0.0, 2.0, 6.0], "look_at": [0.0, 0.0, 0.0],
+                   "up": [0.0, -1.0, 0.0], "near": 1.0, "far": 5.0, "fov": 10.0},
+        "materials": {"m0": {"albedo": [0.5, 0.5, 0.5]}},
+        "lights": [{"type": "directional", "direction": [0.0, -1.0, 0.0],
+                    "shadow": {"technique": "hard", "resolution": 16}}],
+        "objects": [{"mesh": "plane", "material": "m0"}]}, "inline.toml")
+    result = texrender.render(scene)
+    assert result.stats["shadows"] == {scene.lights[0].name: "skipped: nothing visible to shade"}
+    assert float(result.alpha.max()) == 0.0
+    assert (result.aovs["shadow"][scene.lights[0].name] == 0.0).all()

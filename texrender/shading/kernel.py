@@ -983,7 +983,9 @@ def required_switches(mats, shadow_table, env_params, flags) -> set[str]:
     (not from the scene or the plan): a second derivation that :func:`shade_image` checks
     the variant against, so a feature the plan missed fails loudly instead of being pruned."""
     mat_f, mat_i = mats[0], mats[1]
-    tech = shadow_table[:, SH.SH_TECH]
+    # Only active lights' techniques: a light whose pass was skipped (nothing visible, a cone
+    # that misses) keeps its technique code but no map, and its lookups never run.
+    tech = np.where(shadow_table[:, SH.SH_ACTIVE] != 0.0, shadow_table[:, SH.SH_TECH], -1.0)
     maps = (tech >= SH.TECH_HARD) & (tech <= SH.TECH_VSM)
     env_on = env_params[T.E_ACTIVE] != 0.0
     need = {
