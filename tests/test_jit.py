@@ -1,4 +1,9 @@
-"""The numba cache key: which source files can make a cached kernel stale."""
+"""The numba cache key: which source files can make a cached kernel stale; cache saves
+from several processes at once."""
+
+import subprocess
+import sys
+from pathlib import Path
 
 from texrender import jit, kernel_cache
 
@@ -53,3 +58,33 @@ def test_run_shares_gives_every_item_to_exactly_one_worker():
                 assert out.tolist() == [i % workers for i in range(n)]
         finally:
             jit.set_threads(old)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+SAVER = """
+import sys
+from numba.core import caching
+import texrender.jit  # installs the lock
+tag = sys.argv[1]
+cache = caching.IndexDataCacheFile(sys.argv[2], "f-1", "stamp")
+for i in range(40):
+    cache.save((tag, i), f"{tag}-{i}".encode() * 50)
+"""
+
+
+def test_cache_saves_from_two_processes_keep_every_entry_and_its_own_data(tmp_path):
+    # Two processes saving different keys of one function's cache index at once: with the
+    # lock (texrender.jit) every key survives and points at its own data. (Without it, both
+    # pick the same free data-file name: entries vanish and keys share data.)
+    procs = [subprocess.Popen([sys.executable, "-c", SAVER, tag, str(tmp_path)], cwd=ROOT)
+             for tag in ("a", "b")]
+    assert [p.wait(timeout=300) for p in procs] == [0, 0]
+    from numba.core import caching
+
+    cache = caching.IndexDataCacheFile(str(tmp_path), "f-1", "stamp")
+    index = cache._load_index()
+    assert set(index) == {(tag, i) for tag in "ab" for i in range(40)}
+    assert len(set(index.values())) == 80
+    for key in index:
+        assert cache.load(key) == f"{key[0]}-{key[1]}".encode() * 50

@@ -10,7 +10,8 @@ Caching
 -------
 ``cache=True`` everywhere, so a second process starts warm, in the directory
 :mod:`texrender.kernel_cache` names after a hash of every kernel source file (numba alone
-would keep callers of an edited helper in another module stale).
+would keep callers of an edited helper in another module stale). Saves to the cache hold a
+lock, so that several processes may compile into it at once (:func:`_lock_cache_saves`).
 
 fastmath
 --------
@@ -21,6 +22,7 @@ that keep images finite are not compiled away.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numba
@@ -31,6 +33,40 @@ from texrender.kernel_cache import CACHE_DIR, ensure_cache_dir
 
 numba.config.CACHE_DIR = str(CACHE_DIR)
 ensure_cache_dir()
+
+
+def _lock_cache_saves() -> bool:
+    """Serialise numba's cache writes across processes; True where that works (POSIX).
+
+    numba saves a compiled function by reading the function's index, choosing the first free
+    data-file name and writing both. Two processes saving *different* signatures of one
+    function at once (the render and its compile worker, texrender.shading.precompile, or
+    two variants in ``texrender compile --all``) could both choose the same name: one entry
+    lost, and worse, one signature's index entry pointing at the other's machine code. An
+    exclusive lock per cache directory around the whole save (numba re-reads the index inside
+    it) makes each save see the ones before it."""
+    try:
+        import fcntl
+    except ImportError:  # no flock: callers do not start compile workers
+        return False
+    from numba.core import caching
+
+    save = caching.IndexDataCacheFile.save
+    if getattr(save, "texrender_locked", False):
+        return True
+
+    def locked_save(self, key, data):
+        with open(os.path.join(self._cache_path, ".texrender-save.lock"), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+            return save(self, key, data)
+
+    locked_save.texrender_locked = True
+    caching.IndexDataCacheFile.save = locked_save
+    return True
+
+
+SAVES_LOCKED = _lock_cache_saves()
+"""Whether cache saves are safe across processes (see _lock_cache_saves)."""
 
 FASTMATH = frozenset({"contract", "afn", "reassoc", "nsz", "arcp"})
 
