@@ -8,7 +8,10 @@ compile times: "total" includes the helpers a function's compile typed and compi
 nest), "self" excludes them, so the self column sums to the whole compile. Give an empty
 NUMBA_CACHE_DIR, or every kernel loads from the cache and nothing is compiled. A function
 compiled for several signatures (a kernel variant each, or a literal argument numba
-specialised on) counts each compile.
+specialised on) counts each compile. On an empty cache the first render compiles its shading
+variant in a second process (texrender.shading.precompile), whose compiles this process does
+not see: the table shows this process's, the line above it the worker's wall time;
+``TEXRENDER_COMPILE_WORKER=0`` compiles everything here, for the full table.
 """
 
 from __future__ import annotations
@@ -50,8 +53,13 @@ def main() -> None:
     scenes = [Path(a) for a in sys.argv[1:]] or [ROOT / "scenes" / "showcase.toml"]
     for scene in scenes:
         t0 = time.perf_counter()
-        texrender.render(texrender.load_scene(scene))
+        result = texrender.render(texrender.load_scene(scene))
         print(f"{scene}: first render {time.perf_counter() - t0:.1f} s")
+        worker = result.stats["compile"].get("worker")
+        if worker:  # texrender.shading.precompile: the variant compiled in a second process
+            print(f"  shading variant {worker['variant']} compiled in a second process: "
+                  f"{worker['seconds']:.1f} s, {'ok' if worker['ok'] else 'FAILED'} (its "
+                  f"functions are not in the table below)")
     print(f"compile, all functions: {sum(SELF.values()):.1f} s")
     print("    self    total  compiles  function")
     for name, seconds in sorted(SELF.items(), key=lambda kv: -kv[1])[:25]:

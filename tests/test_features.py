@@ -147,7 +147,9 @@ def test_a_render_marks_its_kernels_compiled(tmp_path):
     plan = make_plan(s1_scene(tmp_path))
     result = texrender.render(plan_scene := s1_scene(tmp_path), plan=plan)
     assert plan.kernels_to_compile() == ()
-    assert set(result.stats["compile"]) == {"seconds", "functions"}
+    # (and "worker", when a compile worker ran: shading.precompile)
+    assert {"seconds", "functions"} <= set(result.stats["compile"]) <= {"seconds", "functions",
+                                                                         "worker"}
     assert plan_scene is result.scene
 
 

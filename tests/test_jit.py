@@ -59,6 +59,7 @@ def test_run_shares_gives_every_item_to_exactly_one_worker():
         finally:
             jit.set_threads(old)
 
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -13,6 +13,7 @@ Importing texrender is cheap; numba and the kernels load on the first ``render``
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -137,6 +138,8 @@ class CompileReport:
     compiled: tuple[str, ...]  # the kernel groups this call compiled (empty: all cached)
     seconds: float             # numba's compile time
     functions: int             # functions numba compiled
+    # the scene's groups that the second compile process compiled for it (compile_kernels)
+    by_worker: tuple[str, ...] = ()
 
 
 def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
@@ -146,19 +149,92 @@ def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
     (nothing is written): numba compiles what the scene's plan runs, exactly as the real
     render would. ``on_scene(report)`` is called after each scene. For CI images and
     containers: ``texrender compile scenes/*.toml``.
+
+    With two cores or more the shading variants compile in parallel: a second process
+    (shading.precompile) compiles the distinct variants after the first scene's, in order,
+    while this process renders the first scene (the pipeline's kernels), then the others from
+    the far end of the list, each with its own variant unless the worker has claimed it
+    (those render last, from the cache). The reports, in the order of ``paths`` (scenes with
+    nothing to compile last), go to ``on_scene`` at the end.
     """
-    reports = []
+    from texrender.features import kernel_variant
+    from texrender.kernel_cache import is_compiled
+    from texrender.shading import precompile
+
+    loaded = []
     for path in paths:
         scene = load_scene(path)
         scene_plan = plan(scene)
-        todo = scene_plan.kernels_to_compile()
+        loaded.append((path, scene, scene_plan, scene_plan.kernels_to_compile()))
+    loaded.sort(key=lambda entry: not entry[3])  # (the ones with work to do first)
+    variants = []
+    for _, _, scene_plan, todo in loaded:
+        v = kernel_variant(scene_plan.features)
+        if todo and not is_compiled(v.key()) and v not in variants:
+            variants.append(v)
+    worker = None
+    rest = variants[1:]
+    if rest and _can_share_compiles():
+        precompile.clear_claims()
+        worker = precompile.start(rest, claim=True)
+    reports: dict[int, CompileReport] = {}
+
+    def compile_scene(i):
+        # A scene that had anything to compile renders, even if its groups are compiled by
+        # now: it may use kernels of its own (an environment map's, displacement's).
+        path, scene, scene_plan, had_todo = loaded[i]
+        todo = scene_plan.kernels_to_compile()  # (what the scenes before left to do)
         seconds, functions = 0.0, 0
-        if todo:
+        if had_todo:
             stats = render(scene, plan=scene_plan).stats["compile"]
             seconds, functions = stats["seconds"], stats["functions"]
-        report = CompileReport(Path(path), todo, seconds, functions)
-        reports.append(report)
-        if on_scene is not None:
+        reports[i] = CompileReport(Path(path), todo, seconds, functions)
+
+    try:
+        order = list(range(len(loaded)))
+        if worker is None:
+            for i in order:
+                compile_scene(i)
+        else:
+            # The first scene (the pipeline's kernels and the first variant), then the
+            # others from the far end, whose variants the worker reaches last: each one this
+            # process claims renders now, compiling its variant here; the ones the worker has
+            # claimed render after it is done, loading theirs from the cache.
+            compile_scene(order[0])
+            deferred = []
+            for i in reversed(order[1:]):
+                v = kernel_variant(loaded[i][2].features)
+                if is_compiled(v.key()) or v not in rest or precompile.claim(v):
+                    compile_scene(i)
+                else:
+                    deferred.append(i)
+            worker.wait()
+            worker = None
+            credited = set()
+            for i in reversed(deferred):
+                compile_scene(i)
+                label = kernel_variant(loaded[i][2].features).label()
+                if (label in loaded[i][3] and label not in reports[i].compiled
+                        and label not in credited):
+                    credited.add(label)
+                    reports[i] = dataclasses.replace(reports[i], by_worker=(label,))
+    finally:
+        if worker is not None:
+            worker.wait()
+    done = [reports[i] for i in sorted(reports)]
+    if on_scene is not None:
+        for report in done:
             on_scene(report)
-    return reports
+    return done
+
+
+def _can_share_compiles() -> bool:
+    """Two cores, a cross-process cache lock, and compile workers not turned off."""
+    import os
+
+    from texrender.jit import SAVES_LOCKED
+    from texrender.shading.precompile import WORKER_ENV
+
+    return (SAVES_LOCKED and (os.cpu_count() or 1) >= 2
+            and os.environ.get(WORKER_ENV, "1") != "0")
 

@@ -19,7 +19,7 @@ from texrender.kernel_cache import mark_compiled
 from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
-from texrender.shading import shadows, tables
+from texrender.shading import precompile, shadows, tables
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
@@ -56,6 +56,18 @@ def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> tupl
             np.empty((threads, n), dtype=np.int32),
             np.empty((threads, BATCH_WORK, n), dtype=np.float32),
             np.empty((threads, n, 3), dtype=np.float32))
+
+
+def no_bvh() -> tuple:
+    """The BVH arrays of a scene without ray-traced shadows (the kernel's types, no nodes)."""
+    return (np.zeros((1, 8), np.float32), np.zeros((1, 4), np.int32),
+            np.zeros((1, 9), np.float32))
+
+
+def no_environment() -> tuple:
+    """The environment arguments of a scene without one (the kernel's types)."""
+    return (np.zeros(1, np.float32), np.zeros((1, 8), np.int64), np.zeros((9, 3), np.float32),
+            tables.environment_params(None))
 
 
 def _aov_buffers(plan: Plan):
@@ -111,17 +123,32 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_
     compiled on this machine (kernel_cache), which ``texrender plan`` and the CLI report.
     ``on_compile(functions, seconds, name)`` is called as numba starts compiling each
     function (a live status for the first render on a machine).
+
+    On a machine that has compiled none of the plan's kernels, the shading variant compiles
+    in a second process meanwhile (shading.precompile); ``stats["compile"]["worker"]`` then
+    says how long that took and whether it worked.
     """
-    with CompileTimer(on_compile) as compiled:
-        result = _run(scene, plan, threads, progress)
+    worker = None
+    if precompile.worth_starting(plan, threads):
+        worker = precompile.start(kernel_variant(plan.features))
+    try:
+        with CompileTimer(on_compile) as compiled:
+            result = _run(scene, plan, threads, progress, worker)
+    finally:
+        if worker is not None:
+            worker.wait()
     result.stats["compile"] = {"seconds": round(compiled.seconds, 3),
                                "functions": compiled.functions}
+    if worker is not None:
+        # Its wall time, overlapped with this process's own compiles and passes.
+        result.stats["compile"]["worker"] = {"variant": worker.label, "ok": worker.ok,
+                                             "seconds": round(worker.seconds, 3)}
     for name, _ in plan.kernels():
         mark_compiled(name)
     return result
 
 
-def _run(scene: Scene, plan: Plan, threads: int | None, progress):
+def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
     from texrender.api import RenderResult
 
     threads_used = set_threads(threads)
@@ -173,8 +200,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress):
         with timer("bvh"):
             bvh = build_bvh(geom.positions, geom.indices)
     if bvh is None:
-        bvh_arrays = (np.zeros((1, 8), np.float32), np.zeros((1, 4), np.int32),
-                      np.zeros((1, 9), np.float32))
+        bvh_arrays = no_bvh()
     else:
         bvh_arrays = (bvh.nodes, bvh.links, bvh.tri_verts)
     # Shadow-ray offset: 1e-6 of the scene's extent clears float32 position rounding (~6e-8
@@ -182,8 +208,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress):
     extent = float(np.abs(geom.bounds).max()) if geom.triangle_count else 1.0
     ray_eps = 1e-6 * max(extent, 1e-30)
 
-    env = (np.zeros(1, np.float32), np.zeros((1, 8), np.int64), np.zeros((9, 3), np.float32),
-           tables.environment_params(None))
+    env = no_environment()
     if "environment" in plan.pass_names:
         from texrender.shading.envmap import build_envmap
 
@@ -202,6 +227,12 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress):
         env = (envmap.data, envmap.info, envmap.sh.astype(np.float32),
                tables.environment_params(e))
 
+    if worker is not None:
+        # The shading variant is being compiled in a second process (shading.precompile);
+        # once it is in the disk cache the shading pass loads it. If it failed, the pass
+        # compiles the variant itself.
+        with timer("compile wait"):
+            worker.wait()
     with timer("shade"):
         # Materials no object uses get a plain stand-in: their textures were not loaded (the
         # plan loads only what is used) and no triangle reads them.

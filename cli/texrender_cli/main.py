@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -218,9 +219,12 @@ def _report_done(result, prefix: str, many: bool, quiet: bool, status_line: bool
     if not quiet:
         compiled = (result.stats or {}).get("compile", {})
         if compiled.get("seconds", 0.0) >= 0.5:
+            worker = compiled.get("worker")  # the shading variant, in a second process
+            beside = (f", and {worker['variant']} in a second process meanwhile "
+                      f"({worker['seconds']:.1f} s)" if worker and worker["ok"] else "")
             click.echo(f"texrender: {prefix}{name}: compiled {compiled['functions']} kernel "
-                       f"functions in {compiled['seconds']:.1f} s (cached for later renders)",
-                       err=True)
+                       f"functions in {compiled['seconds']:.1f} s{beside} (cached for later "
+                       "renders)", err=True)
         if result.status == "skipped":
             click.echo(f"texrender: {prefix}{name}: skipped, outputs are up to date", err=True)
         else:
@@ -274,20 +278,29 @@ def compile_command(scenes, all_scenes):
         _fail(UsageError("name the scene files to compile for, or give --all"))
 
     def report(r):
+        if r.by_worker:
+            click.echo(f"texrender: {r.scene}: compiled {'; '.join(r.by_worker)} in a second "
+                       "process", err=True)
         if r.compiled:
             click.echo(f"texrender: {r.scene}: compiled {'; '.join(r.compiled)} "
                        f"({r.functions} functions) in {r.seconds:.1f} s", err=True)
+        elif r.by_worker:
+            pass
+        elif r.functions:  # its groups were compiled meanwhile, but it has kernels of its own
+            click.echo(f"texrender: {r.scene}: compiled {r.functions} functions of its own in "
+                       f"{r.seconds:.1f} s", err=True)
         else:
             click.echo(f"texrender: {r.scene}: already compiled on this machine", err=True)
 
     click.echo("texrender: compiling kernels for this CPU, once per scene feature set",
                err=True)
+    t0 = time.perf_counter()
     try:
         reports = api.compile_kernels(scenes, on_scene=report)
     except TexrenderError as err:
         _fail(err)
-    total = sum(r.seconds for r in reports)
-    groups = {g for r in reports for g in r.compiled}
+    total = time.perf_counter() - t0  # wall time: the variants compile in two processes
+    groups = {g for r in reports for g in r.compiled + r.by_worker}
     click.echo(f"texrender: {len(groups)} kernel group(s) compiled in {total:.1f} s for "
                f"{len(reports)} scene(s)", err=True)
 
