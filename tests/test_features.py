@@ -291,11 +291,11 @@ def test_full_variant_setting(monkeypatch):
         kernel_variant(f)
 
 
-def test_a_shadowed_light_whose_pass_is_skipped_needs_no_map_lookups(exact_variants):
+def test_a_shadowed_light_whose_pass_is_skipped_needs_no_map_lookups():
     # Found by tests/test_properties.py: the camera sees nothing, so the directional light's
     # hard-shadow pass is skipped; its table row keeps the technique but no map (and no
-    # orthographic flag). The check of the variant against the tables must not count such a
-    # light as a perspective map the variant lacks.
+    # orthographic flag). The check of the plan's own variant against the tables (made under
+    # any TEXRENDER_SHADE_VARIANT) must not count such a light as a perspective map.
     from texrender.scene.loader import parse_scene
 
     scene = parse_scene({

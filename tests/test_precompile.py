@@ -97,22 +97,15 @@ def test_a_failed_worker_leaves_the_render_to_compile(monkeypatch, tmp_path):
 
 def test_compile_kernels_accounts_for_every_group_of_every_scene(tmp_path, monkeypatch,
                                                                exact_variants):
-    # Two scenes with different shading variants on a machine that has compiled nothing (its
-    # markers in a new directory; numba's cache stays warm): every kernel group of both is
-    # compiled by this process or by the second one, and each is reported once.
+    # Two example scenes with different shading variants on a machine that has compiled
+    # nothing (its markers in a new directory; numba's cache stays warm: the golden tests
+    # compiled both variants): every kernel group of both is compiled by this process or by
+    # the second one, and each is reported once.
     from texrender import api, kernel_cache
 
     monkeypatch.setattr(kernel_cache, "_MARKERS", tmp_path / "markers")
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    base = (ROOT / "scenes" / "example.toml").read_text()
-    paths = []
-    small = base.replace("width = 1280", "width = 64").replace("height = 720", "height = 36")
-    # b: no texture on the ground, so no albedo_texture switch in its variant
-    for name, text in (("a", small), ("b", small.replace('albedo = "checker"',
-                                                          "albedo = [0.5, 0.5, 0.5]"))):
-        path = tmp_path / f"{name}.toml"
-        path.write_text(text)
-        paths.append(path)
+    paths = [ROOT / "scenes" / "example.toml", ROOT / "scenes" / "filters.toml"]
     plans = [texrender.plan(texrender.load_scene(p)) for p in paths]
     groups = {label for p in plans for _, label in p.kernels()}
     assert len(groups) == 3  # the pipeline and two variants
