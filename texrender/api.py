@@ -210,14 +210,16 @@ def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
                     deferred.append(i)
             worker.wait()
             worker = None
-            credited = set()
             for i in reversed(deferred):
                 compile_scene(i)
-                label = kernel_variant(loaded[i][2].features).label()
-                if (label in loaded[i][3] and label not in reports[i].compiled
-                        and label not in credited):
-                    credited.add(label)
-                    reports[i] = dataclasses.replace(reports[i], by_worker=(label,))
+            # What the worker compiled: the groups some scene needed that no render here did.
+            here = {g for r in reports.values() for g in r.compiled}
+            credited = set()
+            for i in sorted(reports):
+                mine = tuple(g for g in loaded[i][3] if g not in here and g not in credited)
+                credited.update(mine)
+                if mine:
+                    reports[i] = dataclasses.replace(reports[i], by_worker=mine)
     finally:
         if worker is not None:
             worker.wait()
