@@ -20,6 +20,8 @@ from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import precompile, shadows, tables
+from texrender.shading.records import (Environment, Geometry, Outputs, Scratch, Shadows,
+                                       Textures)
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
@@ -50,12 +52,12 @@ def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> tupl
     one background per pixel)."""
     threads = numba.config.NUMBA_NUM_THREADS  # indexed by numba.get_thread_id()
     n = width * (samples + 1)
-    return (np.zeros((height, max(n_lights, 1) + 15), dtype=np.float32),
-            np.empty((height, STACK_SIZE), dtype=np.int32),
-            np.empty((threads, BATCH_REC, n), dtype=np.float32),
-            np.empty((threads, n), dtype=np.int32),
-            np.empty((threads, BATCH_WORK, n), dtype=np.float32),
-            np.empty((threads, n, 3), dtype=np.float32))
+    return Scratch(np.zeros((height, max(n_lights, 1) + 15), dtype=np.float32),
+                   np.empty((height, STACK_SIZE), dtype=np.int32),
+                   np.empty((threads, BATCH_REC, n), dtype=np.float32),
+                   np.empty((threads, n), dtype=np.int32),
+                   np.empty((threads, BATCH_WORK, n), dtype=np.float32),
+                   np.empty((threads, n, 3), dtype=np.float32))
 
 
 def no_bvh() -> tuple:
@@ -66,8 +68,8 @@ def no_bvh() -> tuple:
 
 def no_environment() -> tuple:
     """The environment arguments of a scene without one (the kernel's types)."""
-    return (np.zeros(1, np.float32), np.zeros((1, 8), np.int64), np.zeros((9, 3), np.float32),
-            tables.environment_params(None))
+    return Environment(np.zeros(1, np.float32), np.zeros((1, 8), np.int64),
+                       np.zeros((9, 3), np.float32), tables.environment_params(None))
 
 
 def _aov_buffers(plan: Plan):
@@ -224,8 +226,8 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
                                   camera_from_world=(view.camera_from_world
                                                      if e.mapping == "sphere" else None),
                                   file=scene.path, key="environment")
-        env = (envmap.data, envmap.info, envmap.sh.astype(np.float32),
-               tables.environment_params(e))
+        env = Environment(envmap.data, envmap.info, envmap.sh.astype(np.float32),
+                          tables.environment_params(e))
 
     if worker is not None:
         # The shading variant is being compiled in a second process (shading.precompile);
@@ -250,14 +252,11 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
         tri_material = geom.tri_material if geom.triangle_count else np.zeros(1, np.int32)
         check_variant(features.shade_variant(), mats, setup.table, env[3], flags)
         shade_image(vis.ids, sample_offsets(samples), view.rays,
-                    (geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
-                     geom.tangents),
-                    mats, lights, (texture_table.data, texture_table.info), params,
-                    (setup.maps, setup.table) + bvh_arrays + (ray_eps,), env, flags,
-                    (beauty, alpha, aov["depth"], aov["normal"], aov["uv"], aov["albedo"],
-                     aov["uv1"], aov["mip_level"], aov["shadow"], aov["shadow_test"],
-                     aov["normal_geometric"], aov["tangent"], aov["height"],
-                     aov["normal_perturbed"], aov["reflection"]),
+                    Geometry(geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
+                             geom.tangents),
+                    mats, lights, Textures(texture_table.data, texture_table.info), params,
+                    Shadows(setup.maps, setup.table, *bvh_arrays, ray_eps), env, flags,
+                    Outputs(beauty, alpha, *(aov[name] for name in Outputs._fields[2:])),
                     _shade_scratch(height, width, samples, len(scene.lights)),
                     kernel_variant(features))
 

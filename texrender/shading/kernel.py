@@ -681,8 +681,8 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     lr += params[T.P_AMBIENT] * ar + er
     lg += params[T.P_AMBIENT + 1] * ag + eg
     lb += params[T.P_AMBIENT + 2] * ab + eb
-    env_sh = env[2]  # the map itself is read by the row's batch (env_lookup_batch)
-    env_p = env[3]
+    env_sh = env.sh  # the map itself is read by the row's batch (env_lookup_batch)
+    env_p = env.params
     rx_ = 0.0
     ry_ = 0.0
     rz_ = 0.0
@@ -762,20 +762,22 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     specialisation (cached on disk per variant), and a scene compiles, loads and branches over
     only the effects it uses. A scene must not use an effect its variant leaves out.
 
-    out = (beauty (H,W,3), alpha (H,W), depth (H,W), normal (H,W,3), uv (H,W,2),
-    albedo (H,W,3), uv1 (H,W,2), mip_level (H,W)); AOV buffers not requested in ``flags`` may
-    be empty and are not touched. AOVs are box-filtered like the beauty image (coverage
+    The argument groups are named records (texrender.shading.records): ``geom`` Geometry,
+    ``mats`` Materials, ``tex`` Textures, ``shadow`` Shadows, ``env`` Environment, ``out``
+    Outputs (the beauty image, alpha and the AOVs), ``scratch`` Scratch. AOV buffers not
+    requested in ``flags`` may be empty and are not touched. AOVs are box-filtered like the beauty image (coverage
     weighted), except depth, which is the nearest surface's. Each triangle in a pixel is
     shaded once (MSAA-style): at the pixel centre if it covers every sample, else at the
     centroid of the samples it covers.
 
-    ``scratch`` = (float32 (H, max(lights, 1) + 15), int32 (H, STACK_SIZE)): each row's
-    accumulators and BVH stack (a row owns its slice: race-free, deterministic); then, per
-    thread (leading axis; a row is shaded by one thread), for the row's deferred environment
-    lookups: float32 (T, BATCH_REC, N) records (envmap.BR_*, one column per lookup: the
-    mirror records of each sample in columns 0 .., the background's direction records, one
-    per pixel, from column W * S), int32 (T, N) their pixel columns, float32
-    (T, BATCH_WORK, N) and (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1).
+    ``scratch``: ``accumulators`` float32 (H, max(lights, 1) + 15) and ``stacks`` int32
+    (H, STACK_SIZE), each row's accumulators and BVH stack (a row owns its slice: race-free,
+    deterministic); then, per thread (leading axis; a row is shaded by one thread), for the
+    row's deferred environment lookups: ``records`` float32 (T, BATCH_REC, N) (envmap.BR_*,
+    one column per lookup: the mirror records of each sample in columns 0 .., the
+    background's direction records, one per pixel, from column W * S), ``record_x`` int32
+    (T, N) their pixel columns, ``batch_work`` float32 (T, BATCH_WORK, N) and ``batch_rgb``
+    (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1).
     This call shades the row blocks ``first, first + step, ...`` on worker ``thread`` (its
     environment scratch): :func:`shade_image` runs one call per thread. Compiled without
     reference counting (jit.device_kernel): numba would otherwise incref and decref,
@@ -816,20 +818,21 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     for block in range(first, n_blocks, step):
         for y in range(block * ROW_BLOCK, min(height, (block + 1) * ROW_BLOCK)):
             # Per-row scratch for the shadow and extra AOVs.
-            acc = scratch[0][y]
+            acc = scratch.accumulators[y]
             n_acc = max(n_lights, 1)
             shadow_acc = acc[0:n_acc]
             test_acc = acc[n_acc:n_acc + 3]
             extra_acc = acc[n_acc + 3:n_acc + 15]
-            stack = scratch[1][y]
-            rec = scratch[2][thread]
-            rec_x = scratch[3][thread]
+            stack = scratch.stacks[y]
+            rec = scratch.records[thread]
+            rec_x = scratch.record_x[thread]
             # Mirror records: columns 0 .. n_rec - 1. np.int64, not 0: a literal 0 made numba
             # compile _fragment twice, for Literal[int](0) and int64 (2.6 s of a cold compile).
             n_rec = np.int64(0)
             bg0 = width * n_samples
             n_bg = np.int64(0)  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
-            row_shadow = (shadow[0], shadow[1], shadow[2], shadow[3], shadow[4], stack, shadow[5])
+            row_shadow = (shadow.maps, shadow.table, shadow.bvh_nodes, shadow.bvh_links,
+                          shadow.bvh_tris, stack, shadow.ray_eps)
             for x in range(width):
                 if want_shadow:
                     shadow_acc[:] = 0.0
@@ -975,14 +978,14 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
             # The row's mirror reflections, then its background, each looked up together.
             if f_refl is not None or f_bg is not None:
                 _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays,
-                             scratch[4][thread], scratch[5][thread], beauty, y)
+                             scratch.batch_work[thread], scratch.batch_rgb[thread], beauty, y)
 
 
 def required_switches(mats, shadow_table, env_params, flags) -> set[str]:
     """The ShadeVariant switches the kernel's own input tables need, read from the tables
     (not from the scene or the plan): a second derivation that :func:`shade_image` checks
     the variant against, so a feature the plan missed fails loudly instead of being pruned."""
-    mat_f, mat_i = mats[0], mats[1]
+    mat_f, mat_i = mats.mat_f, mats.mat_i
     # Only active lights' techniques: a light whose pass was skipped (nothing visible, a cone
     # that misses) keeps its technique code but no map, and its lookups never run.
     tech = np.where(shadow_table[:, SH.SH_ACTIVE] != 0.0, shadow_table[:, SH.SH_TECH], -1.0)

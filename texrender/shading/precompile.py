@@ -36,17 +36,20 @@ def shade_args(variant) -> tuple:
     from texrender.raster.rasterizer import sample_offsets
     from texrender.scene.model import Material, RenderSettings
     from texrender.shading import shadows, tables
+    from texrender.shading.records import Geometry, Outputs, Shadows, Textures
     from texrender.textures.table import INFO_SIZE
 
     f32, i32 = np.float32, np.int32
     ids = np.full((1, 1, 1), -1, dtype=i32)
-    geom = (np.zeros((3, 3), f32), np.zeros((3, 3), f32), np.zeros((1, 3, 2), f32),
-            np.zeros((1, 3), i32), np.zeros(1, i32), np.zeros((3, 4), f32))
+    geom = Geometry(np.zeros((3, 3), f32), np.zeros((3, 3), f32), np.zeros((1, 3, 2), f32),
+                    np.zeros((1, 3), i32), np.zeros(1, i32), np.zeros((3, 4), f32))
     mats = tables.material_tables([Material(name="m")], {}.__getitem__)
-    tex = (np.zeros(4, f32), np.zeros((1, INFO_SIZE), np.int64))
-    shadow = (np.zeros(1, f32), np.zeros((1, shadows.SH_SIZE), np.float64)) + no_bvh() + (1e-6,)
-    rank = (3, 2, 2, 3, 3, 3, 3, 2, 3, 3, 3, 3, 2, 3, 3)  # beauty, alpha, depth, ... (kernel)
-    out = tuple(np.zeros((1,) * r, f32) for r in rank)
+    tex = Textures(np.zeros(4, f32), np.zeros((1, INFO_SIZE), np.int64))
+    shadow = Shadows(np.zeros(1, f32), np.zeros((1, shadows.SH_SIZE), np.float64), *no_bvh(),
+                     1e-6)
+    # The AOV buffers' ranks: beauty (H, W, 3), alpha (H, W), depth (H, W), normal ...
+    rank = (3, 2, 2, 3, 3, 3, 3, 2, 3, 3, 3, 3, 2, 3, 3)
+    out = Outputs(*(np.zeros((1,) * r, f32) for r in rank))
     return (ids, sample_offsets(1), np.zeros((6, 3), np.float64), geom, mats,
             tables.light_table(()), tex, tables.render_params(RenderSettings()), shadow,
             no_environment(), 0, out, _shade_scratch(1, 1, 1, 0), variant)

@@ -141,7 +141,7 @@ class _Bindings:
 
 
 def material_tables(materials, texture_index):
-    """(mat_f, mat_i, bind_i, bind_f) for each Material in order.
+    """records.Materials (mat_f, mat_i, bind_i, bind_f) for each Material in order.
 
     ``texture_index(name)`` maps a texture name to its row in the texture table.
     """
@@ -190,7 +190,9 @@ def material_tables(materials, texture_index):
             mat_f[m, MAT_DISP_SCALE] = mat.displacement.scale
             mat_f[m, MAT_DISP_MIDLEVEL] = mat.displacement.midlevel
     bind_i, bind_f = bindings.arrays()
-    return mat_f, mat_i, bind_i, bind_f
+    from texrender.shading.records import Materials
+
+    return Materials(mat_f, mat_i, bind_i, bind_f)
 
 
 def material_uv_sets(material) -> list[tuple[str, int]]:
