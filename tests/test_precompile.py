@@ -113,3 +113,31 @@ def test_compile_kernels_accounts_for_every_group_of_every_scene(tmp_path, monke
     reported = [g for r in reports for g in r.compiled + r.by_worker]
     assert sorted(reported) == sorted(groups)
     assert all(p.kernels_to_compile() == () for p in plans)
+
+
+def test_a_failed_render_stops_its_worker_instead_of_waiting_for_it(monkeypatch, tmp_path):
+    # The render fails before shading: its error must not wait for the worker's compile, so
+    # the worker is killed (here one that would otherwise sleep for ten minutes).
+    from texrender.errors import SceneError
+
+    started = []
+
+    def sleeper(variant):
+        err = open(tmp_path / "err", "w+b")
+        w = precompile.Worker(subprocess.Popen([sys.executable, "-c",
+                                                "import time; time.sleep(600)"], stderr=err),
+                              variant.label(), err)
+        started.append(w)
+        return w
+
+    def fail(*args, **kwargs):
+        raise SceneError("a texture is missing", file="x.toml", key="textures.t")
+
+    monkeypatch.setattr(precompile, "worth_starting", lambda plan, threads: True)
+    monkeypatch.setattr(precompile, "start", sleeper)
+    monkeypatch.setattr(pipeline, "_run", fail)
+    scene = texrender.load_scene(ROOT / "scenes" / "example.toml")
+    with pytest.raises(SceneError, match="a texture is missing"):
+        texrender.render(scene)
+    assert started and started[0].proc.returncode is not None  # killed, not waited out
+    assert started[0].ok is False

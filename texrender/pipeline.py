@@ -136,6 +136,10 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_
     try:
         with CompileTimer(on_compile) as compiled:
             result = _run(scene, plan, threads, progress, worker)
+    except BaseException:
+        if worker is not None:  # an error (or ^C) is reported now, not after its compile
+            worker.stop()
+        raise
     finally:
         if worker is not None:
             worker.wait()

@@ -74,6 +74,13 @@ class Worker:
         self.error = ""
         self._err = err  # its stderr, a temporary file (a pipe could fill and stall it)
 
+    def stop(self) -> None:
+        """Kill it (the render failed: nobody needs the variant now). Its cache writes are
+        atomic renames under a lock the kill releases, so the cache stays whole."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.wait()
+
     def wait(self) -> bool:
         if self.ok is None:
             self.proc.wait()
