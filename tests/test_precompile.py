@@ -80,10 +80,10 @@ def test_a_worker_is_started_only_on_a_cold_machine_with_cores_to_spare(monkeypa
 
 def test_a_failed_worker_leaves_the_render_to_compile(monkeypatch, tmp_path):
     # A worker that dies: the render waits for it, reports it, and shades all the same.
-    def broken(variant):
+    def broken(variants):
         return precompile.Worker(subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"],
                                                   stderr=open(tmp_path / "err", "w+b")),
-                                 variant.label(), open(tmp_path / "err", "rb"))
+                                 variants[0].label(), open(tmp_path / "err", "rb"))
 
     monkeypatch.setattr(precompile, "worth_starting", lambda plan, threads: True)
     monkeypatch.setattr(precompile, "start", broken)
@@ -122,11 +122,11 @@ def test_a_failed_render_stops_its_worker_instead_of_waiting_for_it(monkeypatch,
 
     started = []
 
-    def sleeper(variant):
+    def sleeper(variants):
         err = open(tmp_path / "err", "w+b")
         w = precompile.Worker(subprocess.Popen([sys.executable, "-c",
                                                 "import time; time.sleep(600)"], stderr=err),
-                              variant.label(), err)
+                              variants[0].label(), err)
         started.append(w)
         return w
 

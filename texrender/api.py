@@ -174,7 +174,7 @@ def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
             variants.append(v)
     worker = None
     rest = variants[1:]
-    if rest and _can_share_compiles():
+    if rest and precompile.workers_allowed():
         precompile.clear_claims()
         worker = precompile.start(rest, claim=True)
     reports: dict[int, CompileReport] = {}
@@ -229,14 +229,4 @@ def compile_kernels(paths, on_scene=None) -> list[CompileReport]:
             on_scene(report)
     return done
 
-
-def _can_share_compiles() -> bool:
-    """Two cores, a cross-process cache lock, and compile workers not turned off."""
-    import os
-
-    from texrender.jit import SAVES_LOCKED
-    from texrender.shading.precompile import WORKER_ENV
-
-    return (SAVES_LOCKED and (os.cpu_count() or 1) >= 2
-            and os.environ.get(WORKER_ENV, "1") != "0")
 

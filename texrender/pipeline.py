@@ -46,7 +46,7 @@ class _Timer:
             self.passes[name] = self.passes.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> tuple:
+def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> Scratch:
     """shade_rows' scratch (see its docstring): per row, accumulators and a BVH stack; per
     thread, the row's deferred environment lookups (at most one mirror per pixel sample and
     one background per pixel)."""
@@ -66,7 +66,7 @@ def no_bvh() -> tuple:
             np.zeros((1, 9), np.float32))
 
 
-def no_environment() -> tuple:
+def no_environment() -> Environment:
     """The environment arguments of a scene without one (the kernel's types)."""
     return Environment(np.zeros(1, np.float32), np.zeros((1, 8), np.int64),
                        np.zeros((9, 3), np.float32), tables.environment_params(None))
@@ -132,7 +132,7 @@ def run(scene: Scene, plan: Plan, threads: int | None = None, progress=None, on_
     """
     worker = None
     if precompile.worth_starting(plan, threads):
-        worker = precompile.start(kernel_variant(plan.features))
+        worker = precompile.start([kernel_variant(plan.features)])
     try:
         with CompileTimer(on_compile) as compiled:
             result = _run(scene, plan, threads, progress, worker)
@@ -254,7 +254,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
         alpha = np.empty((height, width), dtype=np.float32)
         aov = _aov_buffers(plan)
         tri_material = geom.tri_material if geom.triangle_count else np.zeros(1, np.int32)
-        check_variant(features.shade_variant(), mats, setup.table, env[3], flags)
+        check_variant(features.shade_variant(), mats, setup.table, env.params, flags)
         shade_image(vis.ids, sample_offsets(samples), view.rays,
                     Geometry(geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
                              geom.tangents),

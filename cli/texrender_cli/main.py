@@ -220,8 +220,8 @@ def _report_done(result, prefix: str, many: bool, quiet: bool, status_line: bool
         compiled = (result.stats or {}).get("compile", {})
         if compiled.get("seconds", 0.0) >= 0.5:
             worker = compiled.get("worker")  # the shading variant, in a second process
-            beside = (f", and {worker['variant']} in a second process meanwhile "
-                      f"({worker['seconds']:.1f} s)" if worker and worker["ok"] else "")
+            beside = (f", and {worker['variant']} in a second process meanwhile, in "
+                      f"{worker['seconds']:.1f} s" if worker and worker["ok"] else "")
             click.echo(f"texrender: {prefix}{name}: compiled {compiled['functions']} kernel "
                        f"functions in {compiled['seconds']:.1f} s{beside} (cached for later "
                        "renders)", err=True)
@@ -284,12 +284,10 @@ def compile_command(scenes, all_scenes):
         if r.compiled:
             click.echo(f"texrender: {r.scene}: compiled {'; '.join(r.compiled)} "
                        f"({r.functions} functions) in {r.seconds:.1f} s", err=True)
-        elif r.by_worker:
-            pass
         elif r.functions:  # its groups were compiled meanwhile, but it has kernels of its own
             click.echo(f"texrender: {r.scene}: compiled {r.functions} functions of its own in "
                        f"{r.seconds:.1f} s", err=True)
-        else:
+        elif not r.by_worker:
             click.echo(f"texrender: {r.scene}: already compiled on this machine", err=True)
 
     click.echo("texrender: compiling kernels for this CPU, once per scene feature set",

@@ -93,18 +93,21 @@ class Worker:
         return self.ok
 
 
-def worth_starting(plan, threads: int | None) -> bool:
-    """A worker pays when this machine has compiled neither the pipeline's kernels nor the
-    plan's shading variant (then the two compiles overlap), has two cores or more, and the
-    render may use them (``threads`` is not 1), and where processes can share the cache
-    safely (texrender.jit.SAVES_LOCKED). Otherwise the render compiles alone."""
+def workers_allowed(threads: int | None = None) -> bool:
+    """Whether a compile worker may run beside this process: workers are not turned off
+    (WORKER_ENV), processes can share the cache safely (texrender.jit.SAVES_LOCKED), the
+    machine has two cores or more, and the caller may use them (``threads`` is not 1)."""
     from texrender.jit import SAVES_LOCKED
 
-    if os.environ.get(WORKER_ENV, "1") == "0" or (threads is not None and threads < 2):
-        return False
-    if not SAVES_LOCKED:  # two processes must not write the cache unlocked (texrender.jit)
-        return False
-    if (os.cpu_count() or 1) < 2:
+    return (os.environ.get(WORKER_ENV, "1") != "0" and SAVES_LOCKED
+            and (os.cpu_count() or 1) >= 2 and (threads is None or threads >= 2))
+
+
+def worth_starting(plan, threads: int | None) -> bool:
+    """A worker pays when it is allowed (:func:`workers_allowed`) and this machine has
+    compiled neither the pipeline's kernels nor the plan's shading variant (then the two
+    compiles overlap). Otherwise the render compiles alone."""
+    if not workers_allowed(threads):
         return False
     from texrender.kernel_cache import is_compiled
 
@@ -123,11 +126,9 @@ def _variant(arg: str):
 
 
 def start(variants, claim: bool = False) -> Worker:
-    """Start compiling ``variants`` (one ShadeVariant or a list), in order, in a second Python
-    process (the same interpreter and environment: the same numba cache directory). With
-    ``claim``, it skips each variant another process has claimed (:func:`claim`)."""
-    if not isinstance(variants, (list, tuple)):
-        variants = [variants]
+    """Start compiling ``variants`` (ShadeVariants), in order, in a second Python process
+    (the same interpreter and environment: the same numba cache directory). With ``claim``,
+    it skips each variant another process has claimed (:func:`claim`)."""
     env = dict(os.environ, **{WORKER_ENV: "0"})
     err = tempfile.TemporaryFile()
     proc = subprocess.Popen([sys.executable, "-m", "texrender.shading.precompile",

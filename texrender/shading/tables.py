@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from texrender.shading.records import Materials
+
 # Material rows (float32): constants, used where a slot has no texture.
 MAT_ALBEDO = 0      # 3: linear RGB
 MAT_SPECULAR = 3    # 3: Blinn-Phong specular reflectance
@@ -190,8 +192,6 @@ def material_tables(materials, texture_index):
             mat_f[m, MAT_DISP_SCALE] = mat.displacement.scale
             mat_f[m, MAT_DISP_MIDLEVEL] = mat.displacement.midlevel
     bind_i, bind_f = bindings.arrays()
-    from texrender.shading.records import Materials
-
     return Materials(mat_f, mat_i, bind_i, bind_f)
 
 
