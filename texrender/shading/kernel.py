@@ -378,17 +378,43 @@ def _normal_change(normals, i0, i1, i2, db1, db2, side):
             side * (db1 * (normals[i1, 2] - normals[i0, 2]) + db2 * (normals[i2, 2] - normals[i0, 2])))
 
 
-@inline_kernel
-def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_shadow, shadow_acc,
-              test_acc, w, extra, extra_acc, env, rec, col, f_maps, f_lmaps, f_pcss, f_vsm, f_rt,
-              f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env, f_refl):
-    """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo.
+@kernel
+def _terminator_point(positions, normals, i0, i1, i2, b0, b1, b2, px, py, pz, nx, ny, nz,
+                      front):
+    """Hanika's shadow-terminator point for the hit p (see _fragment); p itself where the
+    smooth surface lies behind the facet. ``front``: the camera sees the front face."""
+    qx = 0.0
+    qy = 0.0
+    qz = 0.0
+    for k, bk in ((i0, b0), (i1, b1), (i2, b2)):
+        wx = np.float64(positions[k, 0])
+        wy = np.float64(positions[k, 1])
+        wz = np.float64(positions[k, 2])
+        mx = np.float64(normals[k, 0])
+        my = np.float64(normals[k, 1])
+        mz = np.float64(normals[k, 2])
+        dd = (px - wx) * mx + (py - wy) * my + (pz - wz) * mz
+        qx += bk * (px - dd * mx)
+        qy += bk * (py - dd * my)
+        qz += bk * (pz - dd * mz)
+    # "Outwards" is towards the side the camera sees: seen from a concave side (inside a
+    # sphere) the smooth surface lies behind the facet, and lookups from there self-shadow.
+    seen = 1.0 if front else -1.0
+    if ((qx - px) * nx + (qy - py) * ny + (qz - pz) * nz) * seen <= 0.0:
+        return px, py, pz
+    return qx, qy, qz
 
-    ``f_*`` are the variant's switches (:class:`texrender.features.ShadeVariant`, None = off;
-    see _lights): a block whose switch is None is removed before numba types it."""
-    positions, normals, uvs, indices, tri_material, tangents = geom
-    mat_f, mat_i, bind_i, bind_f = mats
-    tex_data, tex_info = tex
+
+@kernel
+def _triangle_setup(positions, indices, tri):
+    """The per-triangle constants of _fragment's hit, in float64: vertex p0, edges e1 and e2,
+    the plane normal N = e1 x e2, |N|^2, |N|, 1/|N|^2 (0 for a degenerate triangle), the dual
+    basis A1 = e2 x N and A2 = N x e1 (not yet divided by |N|^2) and the unit geometric normal
+    g (counter-clockwise front faces). shade_rows computes them once per run of fragments of
+    one triangle (a row crosses a triangle in runs of many pixels); all zeros for tri < 0."""
+    if tri < 0:
+        z = 0.0
+        return (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
     i0 = indices[tri, 0]
     i1 = indices[tri, 1]
     i2 = indices[tri, 2]
@@ -401,14 +427,41 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     e2x = positions[i2, 0] - p0x
     e2y = positions[i2, 1] - p0y
     e2z = positions[i2, 2] - p0z
+    nx_, ny_, nz_ = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
+    nn = _dot(nx_, ny_, nz_, nx_, ny_, nz_)
+    valid = 0.0 < nn < 1e300
+    scale_n = math.sqrt(nn) if valid else 0.0
+    inv_nn = 1.0 / nn if valid else 0.0
+    a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
+    a2x, a2y, a2z = _cross(nx_, ny_, nz_, e1x, e1y, e1z)
+    gx, gy, gz = _normalize(nx_, ny_, nz_, 0.0, 1.0, 0.0)
+    return (p0x, p0y, p0z, e1x, e1y, e1z, e2x, e2y, e2z, nx_, ny_, nz_, nn, scale_n, inv_nn,
+            a1x, a1y, a1z, a2x, a2y, a2z, gx, gy, gz)
+
+
+@inline_kernel
+def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow, want_shadow,
+              want_mip, shadow_acc, test_acc, w, extra, extra_acc, env, rec, col, f_maps, f_lmaps,
+              f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env,
+              f_refl):
+    """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo.
+
+    ``f_*`` are the variant's switches (:class:`texrender.features.ShadeVariant`, None = off;
+    see _lights): a block whose switch is None is removed before numba types it."""
+    positions, normals, uvs, indices, tri_material, tangents = geom
+    mat_f, mat_i, bind_i, bind_f = mats
+    tex_data, tex_info = tex
+    i0 = indices[tri, 0]
+    i1 = indices[tri, 1]
+    i2 = indices[tri, 2]
+    (p0x, p0y, p0z, e1x, e1y, e1z, e2x, e2y, e2z, nx_, ny_, nz_, nn, scale_n, inv_nn,
+     a1x, a1y, a1z, a2x, a2y, a2z, gx, gy, gz) = setup
 
     # Exact hit of the sample's camera ray with the triangle's plane, in float64:
     # t = (p0 - o).N / (d.N), barycentrics from the dual basis A1 = e2 x N / |N|^2,
     # A2 = N x e1 / |N|^2. The uv derivatives are the analytic derivatives of this hit with
     # respect to the pixel position (the limit of pbrt's one-pixel ray differentials).
     ox, oy, oz, dx, dy, dz = _ray(rays, sx, sy)
-    nx_, ny_, nz_ = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
-    nn = _dot(nx_, ny_, nz_, nx_, ny_, nz_)
     dn = _dot(dx, dy, dz, nx_, ny_, nz_)
     # A miss (depth -1: the caller drops the sample's coverage): a degenerate triangle, or
     # one seen exactly edge-on -- the ray parallel to its plane, or (perspective) the eye in
@@ -418,16 +471,12 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     ey = p0y - oy
     ez = p0z - oz
     dist = _dot(ex, ey, ez, nx_, ny_, nz_)
-    scale_n = math.sqrt(nn) if 0.0 < nn < 1e300 else 0.0
     if (not (0.0 < nn < 1e300) or not (-1e300 < dn < 1e300)
             or not abs(dn) > 1e-7 * scale_n * math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
             or not abs(dist) > 1e-7 * scale_n * math.sqrt(_dot(ex, ey, ez, ex, ey, ez))):
         z = np.float32(0.0)
         return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z, z
-    inv_nn = 1.0 / nn
     inv_dn = 1.0 / dn
-    a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
-    a2x, a2y, a2z = _cross(nx_, ny_, nz_, e1x, e1y, e1z)
     t = _dot(p0x - ox, p0y - oy, p0z - oz, nx_, ny_, nz_) * inv_dn
     hx = ox + t * dx - p0x
     hy = oy + t * dy - p0y
@@ -458,38 +507,24 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
     py = p0y + b1 * e1y + b2 * e2y
     pz = p0z + b1 * e1z + b2 * e2z
 
-    # Geometric normal (counter-clockwise front faces), then interpolated shading normal.
-    gx, gy, gz = _normalize(nx_, ny_, nz_, 0.0, 1.0, 0.0)
+    # Interpolated shading normal (the geometric normal g is the setup's).
     nx = b0 * normals[i0, 0] + b1 * normals[i1, 0] + b2 * normals[i2, 0]
     ny = b0 * normals[i0, 1] + b1 * normals[i1, 1] + b2 * normals[i2, 1]
     nz = b0 * normals[i0, 2] + b1 * normals[i1, 2] + b2 * normals[i2, 2]
     nx, ny, nz = _normalize(nx, ny, nz, gx, gy, gz)
+    # The receiver normal of shadow lookups: the smooth, unperturbed shading normal.
+    sx0, sy0, sz0 = nx, ny, nz
     vx, vy, vz = _normalize(-dx, -dy, -dz, 0.0, 0.0, 1.0)
     # Shadow lookups start from the point on the smooth surface the vertex normals imply
     # (Hanika 2021, "Hacking the shadow terminator"): the average of p projected onto each
     # vertex's tangent plane, used only when it moves outwards. On a coarse sphere this keeps
     # the facets from shadowing the smoothly shaded surface near the terminator.
-    qx = 0.0
-    qy = 0.0
-    qz = 0.0
-    for k, bk in ((i0, b0), (i1, b1), (i2, b2)):
-        wx = np.float64(positions[k, 0])
-        wy = np.float64(positions[k, 1])
-        wz = np.float64(positions[k, 2])
-        mx = np.float64(normals[k, 0])
-        my = np.float64(normals[k, 1])
-        mz = np.float64(normals[k, 2])
-        dd = (px - wx) * mx + (py - wy) * my + (pz - wz) * mz
-        qx += bk * (px - dd * mx)
-        qy += bk * (py - dd * my)
-        qz += bk * (pz - dd * mz)
-    # "Outwards" is towards the side the camera sees: seen from a concave side (inside a
-    # sphere) the smooth surface lies behind the facet, and lookups from there self-shadow.
-    seen = 1.0 if gx * vx + gy * vy + gz * vz >= 0.0 else -1.0
-    if ((qx - px) * nx + (qy - py) * ny + (qz - pz) * nz) * seen <= 0.0:
-        qx = px
-        qy = py
-        qz = pz
+    qx = px
+    qy = py
+    qz = pz
+    if f_maps is not None or f_rt is not None:  # (only shadow lookups read q)
+        qx, qy, qz = _terminator_point(positions, normals, i0, i1, i2, b0, b1, b2, px, py, pz,
+                                       nx, ny, nz, gx * vx + gy * vy + gz * vz >= 0.0)
     # Tangent frame of the front side: t along +u, b along +v (vertex tangents carry the
     # handedness, so mirrored uvs work). Degenerate tangents fall back to any perpendicular.
     # Only normal maps, bump maps and the tangent AOV read it.
@@ -569,12 +604,7 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
         hd = _lookup(tex_data, tex_info, bind_i, bind_f, kd, uvs, i0, i1, i2, b1, b2,
                      db1dx, db2dx, db1dy, db2dy)[0]
         height = mat_f[m, T.MAT_DISP_SCALE] * (hd - mat_f[m, T.MAT_DISP_MIDLEVEL])
-    # The receiver normal of shadow lookups: the smooth, unperturbed shading normal.
     rx, ry, rz = qx, qy, qz
-    sx0 = b0 * normals[i0, 0] + b1 * normals[i1, 0] + b2 * normals[i2, 0]
-    sy0 = b0 * normals[i0, 1] + b1 * normals[i1, 1] + b2 * normals[i2, 1]
-    sz0 = b0 * normals[i0, 2] + b1 * normals[i1, 2] + b2 * normals[i2, 2]
-    sx0, sy0, sz0 = _normalize(sx0, sy0, sz0, gx, gy, gz)
     if gx * vx + gy * vy + gz * vz < 0.0:
         # Back side seen: light it as a two-sided surface.
         gx, gy, gz = -gx, -gy, -gz
@@ -618,7 +648,8 @@ def _fragment(rays, sx, sy, tri, geom, mats, lights, tex, params, shadow, want_s
         ar *= cr
         ag *= cg
         ab *= cb
-        level = mip_level(tex_info, t_alb, dudx, dudy, dvdx, dvdy)
+        if want_mip:
+            level = mip_level(tex_info, t_alb, dudx, dudy, dvdx, dvdy)
     # The albedo layer stack, in order.
     day_night = False
     night_r = np.float32(0.0)
@@ -833,6 +864,9 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
             n_bg = np.int64(0)  # background (direction) records: columns bg0 .. bg0 + n_bg - 1
             row_shadow = (shadow.maps, shadow.table, shadow.bvh_nodes, shadow.bvh_links,
                           shadow.bvh_tris, stack, shadow.ray_eps)
+            # The last triangle's setup: fragments come in runs of one triangle along a row.
+            setup_tri = np.int64(-1)
+            setup = _triangle_setup(geom.positions, geom.indices, setup_tri)
             for x in range(width):
                 if want_shadow:
                     shadow_acc[:] = 0.0
@@ -884,9 +918,12 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                         cx /= count
                         cy /= count
                     w = np.float32(count) * inv_s
-                    f = _fragment(rays, x + cx, y + cy, tri, geom, mats, lights, tex, params,
-                                  row_shadow, want_shadow, shadow_acc, test_acc, w, extra,
-                                  extra_acc, env, rec, n_rec, f_maps, f_lmaps, f_pcss, f_vsm,
+                    if tri != setup_tri:
+                        setup_tri = np.int64(tri)
+                        setup = _triangle_setup(geom.positions, geom.indices, setup_tri)
+                    f = _fragment(rays, x + cx, y + cy, tri, setup, geom, mats, lights, tex, params,
+                                  row_shadow, want_shadow, want_mip, shadow_acc, test_acc, w,
+                                  extra, extra_acc, env, rec, n_rec, f_maps, f_lmaps, f_pcss, f_vsm,
                                   f_rt, f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env,
                                   f_refl)
                     if f[3] < np.float32(0.0):
