@@ -11,6 +11,10 @@ warm-up, and prints the minimum pass times: the example scene without shadows, w
 with 5x5 PCF shadows (2048^2), and a mirror sphere in the courtyard map with and without its
 reflection. Per-pixel figures are differences of minima divided by the pixels the feature
 touches (533245 shadowed-scene pixels, 332316 reflective pixels at 1280x720).
+
+``--cpu`` renders on one thread and reports the shading pass's thread CPU time instead of
+its wall time: the time other tenants of a shared VM steal from a process is not its CPU
+time, so on a busy day this figure drifts by a few percent where wall times drift by tens.
 """
 
 from __future__ import annotations
@@ -26,11 +30,27 @@ SHADOW_PIXELS = 533245  # covered pixels of the example scene (bench_targets.cov
 MIRROR_PIXELS = 332316  # reflective pixels of the mirror sphere (bench_targets)
 
 
-def worker(root: Path, repeats: int) -> None:
+def worker(root: Path, repeats: int, cpu: bool = False) -> None:
     sys.path[:0] = [str(root), str(root / "bench")]
+    import time
+
     import bench_targets as B
     import texrender
+    import texrender.pipeline
     from texrender.scene import parse_scene
+
+    threads = None
+    if cpu:  # the shading pass's CPU time, on the one (calling) thread
+        threads = 1
+        shade_image = texrender.pipeline.shade_image
+        spent = []
+
+        def timed(*args):
+            start = time.thread_time()
+            shade_image(*args)
+            spent.append(time.thread_time() - start)
+
+        texrender.pipeline.shade_image = timed
 
     from bench_scenes import mirror_sphere  # this bench's copy if the checkout has none
 
@@ -43,11 +63,14 @@ def worker(root: Path, repeats: int) -> None:
                                            "resolution": 2048}),
               "env": mirror(True), "plain": mirror(False)}
     for s in scenes.values():
-        texrender.render(s)
+        texrender.render(s, threads=threads)
     best: dict[str, dict[str, float]] = {k: {} for k in scenes}
     for _ in range(repeats):
         for k, s in scenes.items():
-            for p, v in texrender.render(s).stats["passes"].items():
+            passes = dict(texrender.render(s, threads=threads).stats["passes"])
+            if cpu:
+                passes["shade"] = spent[-1]
+            for p, v in passes.items():
                 best[k][p] = min(best[k].get(p, float("inf")), v * 1e3)
     print(json.dumps(best))
 
@@ -58,17 +81,21 @@ def main() -> None:
     ap.add_argument("b", type=Path, help="second checkout")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--cpu", action="store_true",
+                    help="one thread; the shading pass's CPU time, not its wall time")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        worker(args.a.resolve(), args.repeats)
+        worker(args.a.resolve(), args.repeats, args.cpu)
         return
-    print(f"{'checkout':<28} {'shade ms: none':>14} {'hard':>7} {'pcf5':>7} {'env':>7} "
+    unit = "shade cpu" if args.cpu else "shade ms"
+    print(f"{'checkout':<28} {unit + ': none':>14} {'hard':>7} {'pcf5':>7} {'env':>7} "
           f"{'plain':>7} {'shadow ms':>9} {'pcf5 ns/px':>10} {'env ns/px':>9}")
     for _ in range(args.rounds):
         for root in (args.a, args.b):
             out = subprocess.run([sys.executable, __file__, str(root), str(root), "--worker",
-                                  "--repeats", str(args.repeats)], check=True,
+                                  "--repeats", str(args.repeats)] + ["--cpu"] * args.cpu,
+                                 check=True,
                                  capture_output=True, text=True).stdout
             best = json.loads(out.strip().splitlines()[-1])
             shade = {k: best[k]["shade"] for k in VARIANTS}
