@@ -20,8 +20,8 @@ from texrender.plan import Plan
 from texrender.raster.rasterizer import rasterize, sample_offsets
 from texrender.scene.model import Material, Scene
 from texrender.shading import precompile, shadows, tables
-from texrender.shading.records import (Environment, Geometry, Outputs, Scratch, Shadows,
-                                       Textures)
+from texrender.shading.records import (TRIANGLE_SETUP, Environment, Geometry, Outputs,
+                                       Scratch, Shadows, Textures)
 from texrender.geometry.bvh import STACK_SIZE
 from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
@@ -57,7 +57,8 @@ def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> Scra
                    np.empty((threads, BATCH_REC, n), dtype=np.float32),
                    np.empty((threads, n), dtype=np.int32),
                    np.empty((threads, BATCH_WORK, n), dtype=np.float32),
-                   np.empty((threads, n, 3), dtype=np.float32))
+                   np.empty((threads, n, 3), dtype=np.float32),
+                   np.zeros((threads, TRIANGLE_SETUP), dtype=np.float64))
 
 
 def no_bvh() -> tuple:

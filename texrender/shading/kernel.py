@@ -406,15 +406,25 @@ def _terminator_point(positions, normals, i0, i1, i2, b0, b1, b2, px, py, pz, nx
 
 
 @kernel
-def _triangle_setup(positions, indices, tri):
-    """The per-triangle constants of _fragment's hit, in float64: vertex p0, edges e1 and e2,
-    the plane normal N = e1 x e2, |N|^2, |N|, 1/|N|^2 (0 for a degenerate triangle), the dual
-    basis A1 = e2 x N and A2 = N x e1 (not yet divided by |N|^2) and the unit geometric normal
-    g (counter-clockwise front faces). shade_rows computes them once per run of fragments of
-    one triangle (a row crosses a triangle in runs of many pixels); all zeros for tri < 0."""
-    if tri < 0:
-        z = 0.0
-        return (z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z, z)
+def _linear(c0, cx, cy, sx, sy):
+    """c0 + sx cx + sy cy: a linear form of the image position."""
+    return c0 + sx * cx + sy * cy
+
+
+@kernel
+def _triangle_setup(rays, positions, indices, tri, c):
+    """Write the per-triangle constants of _fragment's hit into ``c`` (float64, TRIANGLE_SETUP).
+
+    Vertex p0, edges e1 and e2, the plane normal N = e1 x e2, |N|^2, |N| (0 when degenerate)
+    and the unit geometric normal g (counter-clockwise front faces); then the hit as linear
+    forms of the image position (sx, sy), each three coefficients (constant, d/dsx, d/dsy):
+    the ray o + s d is linear in (sx, sy) (``rays``), so with the dual basis A1 = e2 x N / |N|^2
+    and A2 = N x e1 / |N|^2 the distance is t = E / D and the barycentrics b_k = P_k + t Q_k
+    for the linear forms E = (p0 - o).N, D = d.N, P_k = (o - p0).A_k and Q_k = d.A_k.
+    shade_rows computes them once per run of fragments of one triangle (a row crosses a
+    triangle in runs of many pixels), so a fragment evaluates six linear forms and one
+    division instead of intersecting from scratch. (An array, not a returned tuple: a
+    32-tuple carried through the row loop cost 2-3 s of each variant's cold compile.)"""
     i0 = indices[tri, 0]
     i1 = indices[tri, 1]
     i2 = indices[tri, 2]
@@ -429,14 +439,61 @@ def _triangle_setup(positions, indices, tri):
     e2z = positions[i2, 2] - p0z
     nx_, ny_, nz_ = _cross(e1x, e1y, e1z, e2x, e2y, e2z)
     nn = _dot(nx_, ny_, nz_, nx_, ny_, nz_)
-    valid = 0.0 < nn < 1e300
-    scale_n = math.sqrt(nn) if valid else 0.0
-    inv_nn = 1.0 / nn if valid else 0.0
+    c[0] = p0x
+    c[1] = p0y
+    c[2] = p0z
+    c[3] = e1x
+    c[4] = e1y
+    c[5] = e1z
+    c[6] = e2x
+    c[7] = e2y
+    c[8] = e2z
+    c[9] = nn
+    if not 0.0 < nn < 1e300:  # degenerate: _fragment reports a miss
+        c[10:] = 0.0
+        c[12] = 1.0
+        return
+    inv_nn = 1.0 / nn
     a1x, a1y, a1z = _cross(e2x, e2y, e2z, nx_, ny_, nz_)
     a2x, a2y, a2z = _cross(nx_, ny_, nz_, e1x, e1y, e1z)
+    a1x *= inv_nn
+    a1y *= inv_nn
+    a1z *= inv_nn
+    a2x *= inv_nn
+    a2y *= inv_nn
+    a2z *= inv_nn
     gx, gy, gz = _normalize(nx_, ny_, nz_, 0.0, 1.0, 0.0)
-    return (p0x, p0y, p0z, e1x, e1y, e1z, e2x, e2y, e2z, nx_, ny_, nz_, nn, scale_n, inv_nn,
-            a1x, a1y, a1z, a2x, a2y, a2z, gx, gy, gz)
+    # rays: o = rays[0] + sx rays[1] + sy rays[2], d = rays[3] + sx rays[4] + sy rays[5].
+    qx = rays[0, 0] - p0x
+    qy = rays[0, 1] - p0y
+    qz = rays[0, 2] - p0z
+    ox1, oy1, oz1 = rays[1, 0], rays[1, 1], rays[1, 2]
+    ox2, oy2, oz2 = rays[2, 0], rays[2, 1], rays[2, 2]
+    dx0, dy0, dz0 = rays[3, 0], rays[3, 1], rays[3, 2]
+    dx1, dy1, dz1 = rays[4, 0], rays[4, 1], rays[4, 2]
+    dx2, dy2, dz2 = rays[5, 0], rays[5, 1], rays[5, 2]
+    c[10] = math.sqrt(nn)
+    c[11] = gx
+    c[12] = gy
+    c[13] = gz
+    c[14] = -_dot(qx, qy, qz, nx_, ny_, nz_)
+    c[15] = -_dot(ox1, oy1, oz1, nx_, ny_, nz_)
+    c[16] = -_dot(ox2, oy2, oz2, nx_, ny_, nz_)
+    c[17] = _dot(dx0, dy0, dz0, nx_, ny_, nz_)
+    c[18] = _dot(dx1, dy1, dz1, nx_, ny_, nz_)
+    c[19] = _dot(dx2, dy2, dz2, nx_, ny_, nz_)
+    c[20] = _dot(qx, qy, qz, a1x, a1y, a1z)
+    c[21] = _dot(ox1, oy1, oz1, a1x, a1y, a1z)
+    c[22] = _dot(ox2, oy2, oz2, a1x, a1y, a1z)
+    c[23] = _dot(dx0, dy0, dz0, a1x, a1y, a1z)
+    c[24] = _dot(dx1, dy1, dz1, a1x, a1y, a1z)
+    c[25] = _dot(dx2, dy2, dz2, a1x, a1y, a1z)
+    c[26] = _dot(qx, qy, qz, a2x, a2y, a2z)
+    c[27] = _dot(ox1, oy1, oz1, a2x, a2y, a2z)
+    c[28] = _dot(ox2, oy2, oz2, a2x, a2y, a2z)
+    c[29] = _dot(dx0, dy0, dz0, a2x, a2y, a2z)
+    c[30] = _dot(dx1, dy1, dz1, a2x, a2y, a2z)
+    c[31] = _dot(dx2, dy2, dz2, a2x, a2y, a2z)
 
 
 @inline_kernel
@@ -454,50 +511,48 @@ def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow,
     i0 = indices[tri, 0]
     i1 = indices[tri, 1]
     i2 = indices[tri, 2]
-    (p0x, p0y, p0z, e1x, e1y, e1z, e2x, e2y, e2z, nx_, ny_, nz_, nn, scale_n, inv_nn,
-     a1x, a1y, a1z, a2x, a2y, a2z, gx, gy, gz) = setup
+    p0x, p0y, p0z = setup[0], setup[1], setup[2]
+    e1x, e1y, e1z = setup[3], setup[4], setup[5]
+    e2x, e2y, e2z = setup[6], setup[7], setup[8]
+    nn, scale_n = setup[9], setup[10]
+    gx, gy, gz = setup[11], setup[12], setup[13]
+    E0, Ex, Ey, D0, Dx, Dy = setup[14], setup[15], setup[16], setup[17], setup[18], setup[19]
+    P10, P1x, P1y, Q10, Q1x, Q1y = setup[20], setup[21], setup[22], setup[23], setup[24], setup[25]
+    P20, P2x, P2y, Q20, Q2x, Q2y = setup[26], setup[27], setup[28], setup[29], setup[30], setup[31]
 
-    # Exact hit of the sample's camera ray with the triangle's plane, in float64:
-    # t = (p0 - o).N / (d.N), barycentrics from the dual basis A1 = e2 x N / |N|^2,
-    # A2 = N x e1 / |N|^2. The uv derivatives are the analytic derivatives of this hit with
-    # respect to the pixel position (the limit of pbrt's one-pixel ray differentials).
+    # Exact hit of the sample's camera ray with the triangle's plane, in float64, from the
+    # setup's linear forms: t = E / D, b_k = P_k + t Q_k. The uv derivatives are the analytic
+    # derivatives of this hit with respect to the pixel position (the limit of pbrt's
+    # one-pixel ray differentials): dt/dsx = (E_x - t D_x) / D, db_k/dsx = P_kx + t Q_kx +
+    # (dt/dsx) Q_k.
     ox, oy, oz, dx, dy, dz = _ray(rays, sx, sy)
-    dn = _dot(dx, dy, dz, nx_, ny_, nz_)
+    dn = _linear(D0, Dx, Dy, sx, sy)
+    dist = _linear(E0, Ex, Ey, sx, sy)
     # A miss (depth -1: the caller drops the sample's coverage): a degenerate triangle, or
     # one seen exactly edge-on -- the ray parallel to its plane, or (perspective) the eye in
-    # its plane -- to 1e-7, the relative precision of float32 vertex positions. Snapping
-    # turns such a triangle into a 1/256-pixel sliver that the rasterizer may still cover.
+    # its plane -- to 1e-7, the relative precision of float32 vertex positions (compared
+    # squared: |d.N| > 1e-7 |d| |N| and |(p0 - o).N| > 1e-7 |p0 - o| |N|). Snapping turns such
+    # a triangle into a 1/256-pixel sliver that the rasterizer may still cover.
     ex = p0x - ox
     ey = p0y - oy
     ez = p0z - oz
-    dist = _dot(ex, ey, ez, nx_, ny_, nz_)
     if (not (0.0 < nn < 1e300) or not (-1e300 < dn < 1e300)
-            or not abs(dn) > 1e-7 * scale_n * math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
-            or not abs(dist) > 1e-7 * scale_n * math.sqrt(_dot(ex, ey, ez, ex, ey, ez))):
+            or not dn * dn > 1e-14 * nn * _dot(dx, dy, dz, dx, dy, dz)
+            or not dist * dist > 1e-14 * nn * _dot(ex, ey, ez, ex, ey, ez)):
         z = np.float32(0.0)
         return z, z, z, np.float32(-1.0), z, z, z, z, z, z, z, z, z, z, z, z
     inv_dn = 1.0 / dn
-    t = _dot(p0x - ox, p0y - oy, p0z - oz, nx_, ny_, nz_) * inv_dn
-    hx = ox + t * dx - p0x
-    hy = oy + t * dy - p0y
-    hz = oz + t * dz - p0z
-    b1 = _dot(hx, hy, hz, a1x, a1y, a1z) * inv_nn
-    b2 = _dot(hx, hy, hz, a2x, a2y, a2z) * inv_nn
-    # d(hit)/dx = odx + t ddx + (dt/dx) d, with dt/dx = -(odx.N + t ddx.N) / (d.N).
-    dtdx = -(_dot(rays[1, 0], rays[1, 1], rays[1, 2], nx_, ny_, nz_)
-             + t * _dot(rays[4, 0], rays[4, 1], rays[4, 2], nx_, ny_, nz_)) * inv_dn
-    dtdy = -(_dot(rays[2, 0], rays[2, 1], rays[2, 2], nx_, ny_, nz_)
-             + t * _dot(rays[5, 0], rays[5, 1], rays[5, 2], nx_, ny_, nz_)) * inv_dn
-    hxx = rays[1, 0] + t * rays[4, 0] + dtdx * dx
-    hxy = rays[1, 1] + t * rays[4, 1] + dtdx * dy
-    hxz = rays[1, 2] + t * rays[4, 2] + dtdx * dz
-    hyx = rays[2, 0] + t * rays[5, 0] + dtdy * dx
-    hyy = rays[2, 1] + t * rays[5, 1] + dtdy * dy
-    hyz = rays[2, 2] + t * rays[5, 2] + dtdy * dz
-    db1dx = _dot(hxx, hxy, hxz, a1x, a1y, a1z) * inv_nn
-    db2dx = _dot(hxx, hxy, hxz, a2x, a2y, a2z) * inv_nn
-    db1dy = _dot(hyx, hyy, hyz, a1x, a1y, a1z) * inv_nn
-    db2dy = _dot(hyx, hyy, hyz, a2x, a2y, a2z) * inv_nn
+    t = dist * inv_dn
+    q1 = _linear(Q10, Q1x, Q1y, sx, sy)
+    q2 = _linear(Q20, Q2x, Q2y, sx, sy)
+    b1 = _linear(P10, P1x, P1y, sx, sy) + t * q1
+    b2 = _linear(P20, P2x, P2y, sx, sy) + t * q2
+    dtdx = (Ex - t * Dx) * inv_dn
+    dtdy = (Ey - t * Dy) * inv_dn
+    db1dx = P1x + t * Q1x + dtdx * q1
+    db2dx = P2x + t * Q2x + dtdx * q2
+    db1dy = P1y + t * Q1y + dtdy * q1
+    db2dy = P2y + t * Q2y + dtdy * q2
     # The sample is inside the triangle; clamping only removes rounding excursions.
     b1 = min(max(b1, 0.0), 1.0)
     b2 = min(max(b2, 0.0), 1.0 - b1)
@@ -808,7 +863,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     one column per lookup: the mirror records of each sample in columns 0 .., the
     background's direction records, one per pixel, from column W * S), ``record_x`` int32
     (T, N) their pixel columns, ``batch_work`` float32 (T, BATCH_WORK, N) and ``batch_rgb``
-    (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1).
+    (T, N, 3) env_lookup_batch's work and results, N >= W * (S + 1); ``triangle`` float64
+    (T, TRIANGLE_SETUP), the setup of the triangle being shaded (_triangle_setup).
     This call shades the row blocks ``first, first + step, ...`` on worker ``thread`` (its
     environment scratch): :func:`shade_image` runs one call per thread. Compiled without
     reference counting (jit.device_kernel): numba would otherwise incref and decref,
@@ -865,8 +921,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
             row_shadow = (shadow.maps, shadow.table, shadow.bvh_nodes, shadow.bvh_links,
                           shadow.bvh_tris, stack, shadow.ray_eps)
             # The last triangle's setup: fragments come in runs of one triangle along a row.
-            setup_tri = np.int64(-1)
-            setup = _triangle_setup(geom.positions, geom.indices, setup_tri)
+            setup = scratch.triangle[thread]
+            setup_tri = -1
             for x in range(width):
                 if want_shadow:
                     shadow_acc[:] = 0.0
@@ -919,8 +975,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                         cy /= count
                     w = np.float32(count) * inv_s
                     if tri != setup_tri:
-                        setup_tri = np.int64(tri)
-                        setup = _triangle_setup(geom.positions, geom.indices, setup_tri)
+                        setup_tri = tri
+                        _triangle_setup(rays, geom.positions, geom.indices, tri, setup)
                     f = _fragment(rays, x + cx, y + cy, tri, setup, geom, mats, lights, tex, params,
                                   row_shadow, want_shadow, want_mip, shadow_acc, test_acc, w,
                                   extra, extra_acc, env, rec, n_rec, f_maps, f_lmaps, f_pcss, f_vsm,

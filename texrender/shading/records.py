@@ -76,6 +76,10 @@ class Outputs(NamedTuple):
     reflection: np.ndarray        # (H, W, 3)
 
 
+TRIANGLE_SETUP = 32
+"""float64 constants per triangle that shading.kernel._triangle_setup writes."""
+
+
 class Scratch(NamedTuple):
     """shade_rows' work space (see its docstring)."""
     accumulators: np.ndarray  # float32 (H, max(lights, 1) + 15): per row
@@ -84,3 +88,4 @@ class Scratch(NamedTuple):
     record_x: np.ndarray      # int32 (threads, N): their pixel columns
     batch_work: np.ndarray    # float32 (threads, BATCH_WORK, N): env_lookup_batch's work
     batch_rgb: np.ndarray     # float32 (threads, N, 3): its results
+    triangle: np.ndarray      # float64 (threads, TRIANGLE_SETUP): the current triangle's setup
