@@ -498,11 +498,13 @@ def _triangle_setup(rays, positions, indices, tri, c):
 
 @inline_kernel
 def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow, want_shadow,
-              want_mip, shadow_acc, test_acc, w, extra, extra_acc, env, rec, col, f_maps, f_lmaps,
+              aov_flags, shadow_acc, test_acc, w, extra, extra_acc, env, rec, col, f_maps, f_lmaps,
               f_pcss, f_vsm, f_rt, f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env,
               f_refl):
     """Shade one triangle at sample position (sx, sy): radiance, depth, normal, uv, albedo.
 
+    ``setup``: the triangle's constants (_triangle_setup). ``aov_flags``: the render's AOV
+    bits (tables.AOV_*); values only AOVs read are computed only when asked for.
     ``f_*`` are the variant's switches (:class:`texrender.features.ShadeVariant`, None = off;
     see _lights): a block whose switch is None is removed before numba types it."""
     positions, normals, uvs, indices, tri_material, tangents = geom
@@ -678,12 +680,17 @@ def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow,
         extra_acc[5] += w * np.float32(taz)
         extra_acc[6] += w * np.float32(height)
 
-    uvs0 = uvs[0]
-    u = uvs0[i0, 0] * b0 + uvs0[i1, 0] * b1 + uvs0[i2, 0] * b2
-    v = uvs0[i0, 1] * b0 + uvs0[i1, 1] * b1 + uvs0[i2, 1] * b2
-    u1 = np.float32(0.0)
-    v1 = np.float32(0.0)
-    if uvs.shape[0] > 1:
+    # The uv AOVs' values, only where asked for: LLVM did not sink them into the caller's
+    # conditional stores (6-7 % of a plain variant's shading time).
+    u = 0.0
+    v = 0.0
+    if aov_flags & T.AOV_UV:
+        uvs0 = uvs[0]
+        u = uvs0[i0, 0] * b0 + uvs0[i1, 0] * b1 + uvs0[i2, 0] * b2
+        v = uvs0[i0, 1] * b0 + uvs0[i1, 1] * b1 + uvs0[i2, 1] * b2
+    u1 = 0.0
+    v1 = 0.0
+    if aov_flags & T.AOV_UV1 and uvs.shape[0] > 1:
         uvs1 = uvs[1]
         u1 = uvs1[i0, 0] * b0 + uvs1[i1, 0] * b1 + uvs1[i2, 0] * b2
         v1 = uvs1[i0, 1] * b0 + uvs1[i1, 1] * b1 + uvs1[i2, 1] * b2
@@ -703,7 +710,7 @@ def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow,
         ar *= cr
         ag *= cg
         ab *= cb
-        if want_mip:
+        if aov_flags & T.AOV_MIP:
             level = mip_level(tex_info, t_alb, dudx, dudy, dvdx, dvdy)
     # The albedo layer stack, in order.
     day_night = False
@@ -978,7 +985,7 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                         setup_tri = tri
                         _triangle_setup(rays, geom.positions, geom.indices, tri, setup)
                     f = _fragment(rays, x + cx, y + cy, tri, setup, geom, mats, lights, tex, params,
-                                  row_shadow, want_shadow, want_mip, shadow_acc, test_acc, w,
+                                  row_shadow, want_shadow, flags, shadow_acc, test_acc, w,
                                   extra, extra_acc, env, rec, n_rec, f_maps, f_lmaps, f_pcss, f_vsm,
                                   f_rt, f_alb, f_slot, f_layers, f_nmap, f_bump, f_disp, f_env,
                                   f_refl)
