@@ -74,9 +74,11 @@ def test_aov_registry_channel_names():
         "height": ("height.H",),
         "tangent": ("tangent.X", "tangent.Y", "tangent.Z"),
         "reflection": ("reflection.X", "reflection.Y", "reflection.Z"),
+        "shading_rate": ("shading_rate.N",),
         "light_depth": ("light_depth.Z",),
     }
-    # Depth-like values and uv keep float32 in a half EXR (half bands them).
+    # Depth-like values and uv keep float32 in a half EXR (half bands them). Fragment counts
+    # (shading_rate, whole numbers <= 256) are exact in half.
     assert [n for n, s in AOVS.items() if s.full_precision] == ["depth", "uv", "uv1", "height",
                                                                  "light_depth"]
 

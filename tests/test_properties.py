@@ -18,10 +18,11 @@ from hypothesis import strategies as st
 
 import texrender
 from texrender.scene import parse_scene
-from texrender.scene.model import MESH_TYPES, SHADOW_TECHNIQUES
+from texrender.scene.model import MESH_TYPES, SHADING_MODES, SHADOW_TECHNIQUES
 
 AOVS = ["depth", "normal", "uv", "uv1", "albedo", "mip_level", "shadow", "shadow_test",
-        "normal_perturbed", "normal_geometric", "height", "tangent", "reflection"]
+        "normal_perturbed", "normal_geometric", "height", "tangent", "reflection",
+        "shading_rate"]
 UNIT_VECTOR_AOVS = ("normal", "normal_perturbed", "normal_geometric", "tangent", "reflection")
 SETTINGS = settings(max_examples=25, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -147,6 +148,8 @@ def scene(draw):
             "ambient": draw(st.floats(0.0, 1.0))}}),
         "render": {"width": draw(st.integers(4, 24)), "height": draw(st.integers(4, 16)),
                    "samples": draw(st.sampled_from([1, 2, 4])), "background": draw(rgb),
+                   "shading": draw(st.sampled_from(SHADING_MODES)),
+                   "adaptive_threshold": draw(st.sampled_from([0.0, 0.02, 0.5])),
                    "ambient": draw(st.lists(st.floats(0.0, 0.5), min_size=3, max_size=3)),
                    "aovs": AOVS},
         "camera": camera,
@@ -194,6 +197,9 @@ def check_ranges(data: dict, result) -> None:
     test = a["shadow_test"]
     assert ((0.0 <= test) & (test <= 1.0 + 1e-6)).all()
     assert (a["uv"][~covered] == 0.0).all()
+    rate = a["shading_rate"]  # fragments shaded per pixel: whole, at most the samples
+    assert (rate == np.round(rate)).all() and (rate[~covered] == 0.0).all()
+    assert (rate <= data["render"]["samples"]).all() and (rate[covered] >= 1.0).all()
 
 
 def same_bits(a, b) -> None:

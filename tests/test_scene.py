@@ -276,7 +276,7 @@ def test_load_scene_wrong_type(tmp_path, line, key, message):
 
 
 @pytest.mark.parametrize("line, key, message", [
-    ("[render]\nsamples = 100", "render.samples", "must be >= 1 and <= 64, got 100"),
+    ("[render]\nsamples = 300", "render.samples", "must be >= 1 and <= 256, got 300"),
     ("[render]\nwidth = 0", "render.width", "must be >= 1, got 0"),
     ("[camera]\nfov = 0", "camera.fov", "must be > 0 and <= 179, got 0.0"),
     ("[camera]\nfov = 180.0", "camera.fov", "must be > 0 and <= 179, got 180.0"),
@@ -299,7 +299,7 @@ def test_load_scene_out_of_range(tmp_path, line, key, message):
     ('[render]\naovs = ["depth", "uvs"]', "render.aovs[1]",
      'expected one of "depth", "normal", "uv", "uv1", "albedo", "mip_level", "shadow", '
      '"shadow_test", "light_depth", "normal_perturbed", "normal_geometric", "height", '
-     '"tangent", "reflection", got "uvs"; did you mean "uv"?'),
+     '"tangent", "reflection", "shading_rate", got "uvs"; did you mean "uv"?'),
     ('[textures.t]\nprocedural = "checker"\nwrap = "repat"', "textures.t.wrap",
      'expected one of "repeat", "clamp", "mirror", got "repat"; did you mean "repeat"?'),
     ('[[objects]]\nmesh = "shpere"', "objects[0].mesh",

@@ -27,6 +27,7 @@ from texrender.shading.envmap import BATCH_REC, BATCH_WORK
 from texrender.features import kernel_variant
 from texrender.filestamp import RecentBuilds, file_stamp
 from texrender.shading.kernel import check_variant, shade_image
+from texrender.shading.adaptive import refine_mask
 from texrender.textures import load_scene_textures
 
 
@@ -46,7 +47,8 @@ class _Timer:
             self.passes[name] = self.passes.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> Scratch:
+def _shade_scratch(height: int, width: int, samples: int, n_lights: int,
+                   refine: bool = False) -> Scratch:
     """shade_rows' scratch (see its docstring): per row, accumulators and a BVH stack; per
     thread, the row's deferred environment lookups (at most one mirror per pixel sample and
     one background per pixel)."""
@@ -58,7 +60,8 @@ def _shade_scratch(height: int, width: int, samples: int, n_lights: int) -> Scra
                    np.empty((threads, n), dtype=np.int32),
                    np.empty((threads, BATCH_WORK, n), dtype=np.float32),
                    np.empty((threads, n, 3), dtype=np.float32),
-                   np.zeros((threads, TRIANGLE_SETUP), dtype=np.float64))
+                   np.zeros((threads, TRIANGLE_SETUP), dtype=np.float64),
+                   np.zeros((height, width) if refine else (0, 0), dtype=np.uint8))
 
 
 def no_bvh() -> tuple:
@@ -87,7 +90,7 @@ def _aov_buffers(plan: Plan):
             "shadow": buf("shadow", n_lights), "shadow_test": buf("shadow_test", 3),
             "normal_geometric": buf("normal_geometric", 3), "tangent": buf("tangent", 3),
             "height": buf("height"), "normal_perturbed": buf("normal_perturbed", 3),
-            "reflection": buf("reflection", 3)}
+            "reflection": buf("reflection", 3), "shading_rate": buf("shading_rate")}
 
 
 def _check_uv_sets(scene: Scene, geom) -> None:
@@ -256,14 +259,29 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
         aov = _aov_buffers(plan)
         tri_material = geom.tri_material if geom.triangle_count else np.zeros(1, np.int32)
         check_variant(features.shade_variant(), mats, setup.table, env.params, flags)
-        shade_image(vis.ids, sample_offsets(samples), view.rays,
-                    Geometry(geom.positions, geom.normals, geom.uvs, geom.indices, tri_material,
-                             geom.tangents),
-                    mats, lights, Textures(texture_table.data, texture_table.info), params,
-                    Shadows(setup.maps, setup.table, *bvh_arrays, ray_eps), env, flags,
-                    Outputs(beauty, alpha, *(aov[name] for name in Outputs._fields[2:])),
-                    _shade_scratch(height, width, samples, len(scene.lights)),
-                    kernel_variant(features))
+        adaptive = scene.render.shading == "adaptive"
+        scratch = _shade_scratch(height, width, samples, len(scene.lights), refine=adaptive)
+        shade_args = [vis.ids, sample_offsets(samples), view.rays,
+                      Geometry(geom.positions, geom.normals, geom.uvs, geom.indices,
+                               tri_material, geom.tangents),
+                      mats, lights, Textures(texture_table.data, texture_table.info), params,
+                      Shadows(setup.maps, setup.table, *bvh_arrays, ray_eps), env, flags,
+                      Outputs(beauty, alpha, *(aov[name] for name in Outputs._fields[2:])),
+                      scratch, kernel_variant(features)]
+        shade_image(*shade_args)
+    shading = {"mode": scene.render.shading}
+    if adaptive:
+        with timer("refine"):
+            # The pixels whose neighbours differ, shaded again at every covered sample.
+            refined = refine_mask(beauty, alpha, scene.render.adaptive_threshold,
+                                  scratch.refine)
+            if refined:
+                again = params.copy()
+                again[tables.P_SHADING] = tables.SHADE_REFINE
+                again[tables.P_FOOTPRINT] = tables.footprint_scale(samples)
+                shade_args[7] = again
+                shade_image(*shade_args)
+        shading.update(refined_pixels=refined, threshold=scene.render.adaptive_threshold)
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}
     if "shadow" in aovs:
@@ -275,6 +293,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
         "triangles_clipped": vis.clipped,
         "pixels": width * height,
         "samples": samples,
+        "shading": shading,
         "threads": threads_used,
         "shadows": setup.passes,
         # light -> seconds of the depth raster(s) alone, within passes["shadow:<light>"]

@@ -26,7 +26,7 @@ from texrender.shading.shadows import map_bytes
 _BYTES_PER_SAMPLE = 8  # visibility buffer: int32 triangle id + float32 depth
 _AOV_CHANNELS = {"depth": 1, "normal": 3, "uv": 2, "uv1": 2, "albedo": 3, "mip_level": 1,
                  "shadow_test": 3, "normal_perturbed": 3, "normal_geometric": 3, "height": 1,
-                 "tangent": 3, "reflection": 3}
+                 "tangent": 3, "reflection": 3, "shading_rate": 1}
 
 
 @dataclass(frozen=True)
@@ -275,7 +275,12 @@ def make_plan(scene: Scene) -> Plan:
         warnings.append(f"materials {', '.join(reflective)} reflect, but the scene has no "
                         "[environment]: nothing to reflect")
     lighting = f"{len(lights)} light(s)" + (", ambient" if any(r.ambient) else "")
-    passes.append(PassPlan("shade", f"deferred, {lighting}"))
+    where = {"pixel": "once per pixel and triangle", "sample": "at every covered sample",
+             "adaptive": "once per pixel and triangle"}[r.shading]
+    passes.append(PassPlan("shade", f"deferred, {lighting}, {where}"))
+    if r.shading == "adaptive":
+        passes.append(PassPlan("refine", "again at every covered sample where a neighbour "
+                               f"differs by > {r.adaptive_threshold:g}"))
 
     buffers = [
         BufferPlan("visibility", (h, w, s), "int32+f32", h * w * s * _BYTES_PER_SAMPLE),

@@ -16,6 +16,7 @@ import click
 
 from texrender import api
 from texrender.errors import TexrenderError, UsageError
+from texrender.scene.model import MAX_SAMPLES, SHADING_MODES
 from texrender_cli.diff import diff_command
 from texrender_cli.envmap import envmap_group
 from texrender_cli.golden_cmd import golden_group
@@ -56,13 +57,20 @@ def _parse_size(text: str | None):
     return w, h
 
 
-def _overrides(sets, size, samples) -> list:
+def _overrides(sets, size, samples, shading=None) -> list:
     overrides = list(sets)
     if size is not None:
         overrides += [f"render.width={size[0]}", f"render.height={size[1]}"]
     if samples is not None:
         overrides.append(f"render.samples={samples}")
+    if shading is not None:
+        overrides.append(f'render.shading="{shading}"')
     return overrides
+
+
+_SHADING_HELP = ("Where shading runs: once per pixel and triangle (pixel), at every covered "
+                 "sample (sample: converges to the exact image), or per sample only where "
+                 "neighbouring pixels differ (adaptive). Sets render.shading.")
 
 
 @click.group(cls=_DefaultGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -91,7 +99,9 @@ def cli():
 @click.option("--aov", "aovs", multiple=True, metavar="NAME",
               help="Add an AOV output (depth, normal, uv, albedo); repeatable.")
 @click.option("--size", metavar="WxH", help="Override the image size, e.g. 1280x720.")
-@click.option("--samples", type=click.IntRange(1, 64), help="Anti-aliasing samples per pixel.")
+@click.option("--samples", type=click.IntRange(1, MAX_SAMPLES),
+              help="Anti-aliasing samples per pixel.")
+@click.option("--shading", type=click.Choice(SHADING_MODES), help=_SHADING_HELP)
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a scene key with a TOML value: --set lights[0].intensity=5")
 @click.option("--stats", is_flag=True, help="Print per-pass times and counts as JSON.")
@@ -110,8 +120,8 @@ def cli():
               help="Pass-by-pass progress on stderr (default: only on a terminal); off a "
                    "terminal it is one line per pass.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress or warnings on stderr.")
-def render_command(scenes, outputs, aovs, size, samples, sets, stats, threads, full_float,
-                   skip_existing, jobs_n, scheduler, progress_lines, quiet):
+def render_command(scenes, outputs, aovs, size, samples, shading, sets, stats, threads,
+                   full_float, skip_existing, jobs_n, scheduler, progress_lines, quiet):
     """Render SCENES (TOML files) to images.
 
     \b
@@ -124,8 +134,9 @@ def render_command(scenes, outputs, aovs, size, samples, sets, stats, threads, f
 
     with batch.terminate_on_sigterm():
         try:
-            _render_batch(batch, scenes, outputs, aovs, size, samples, sets, stats, threads,
-                          full_float, skip_existing, jobs_n, scheduler, progress_lines, quiet)
+            _render_batch(batch, scenes, outputs, aovs, size, samples, shading, sets, stats,
+                          threads, full_float, skip_existing, jobs_n, scheduler,
+                          progress_lines, quiet)
         except KeyboardInterrupt as err:  # Ctrl-C or SIGTERM: temp files are already gone
             click.echo("\r\x1b[K" if sys.stderr.isatty() else "", err=True, nl=False)
             what = "terminated" if isinstance(err, batch.Terminated) else "interrupted"
@@ -134,11 +145,12 @@ def render_command(scenes, outputs, aovs, size, samples, sets, stats, threads, f
             sys.exit(batch.interrupt_exit_code(err))
 
 
-def _render_batch(batch, scenes, outputs, aovs, size, samples, sets, stats, threads,
+def _render_batch(batch, scenes, outputs, aovs, size, samples, shading, sets, stats, threads,
                   full_float, skip_existing, jobs_n, scheduler, progress_lines, quiet):
     try:
         size_wh = _parse_size(size)
-        options = batch.BatchOptions(overrides=tuple(_overrides(sets, size_wh, samples)),
+        overrides = tuple(_overrides(sets, size_wh, samples, shading))
+        options = batch.BatchOptions(overrides=overrides,
                                      aovs=tuple(aovs), threads=threads, half=not full_float,
                                      skip_existing=skip_existing)
         api.check_aov_names(aovs)
@@ -241,13 +253,15 @@ def _report_done(result, prefix: str, many: bool, quiet: bool, status_line: bool
 @click.argument("scene_path", type=click.Path(path_type=Path))
 @click.option("--aov", "aovs", multiple=True, metavar="NAME", help="Add an AOV output.")
 @click.option("--size", metavar="WxH", help="Override the image size.")
-@click.option("--samples", type=click.IntRange(1, 64), help="Anti-aliasing samples per pixel.")
+@click.option("--samples", type=click.IntRange(1, MAX_SAMPLES),
+              help="Anti-aliasing samples per pixel.")
+@click.option("--shading", type=click.Choice(SHADING_MODES), help=_SHADING_HELP)
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a scene key.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan as JSON.")
-def plan_command(scene_path, aovs, size, samples, sets, as_json):
+def plan_command(scene_path, aovs, size, samples, shading, sets, as_json):
     """Show which passes, textures and buffers rendering SCENE_PATH needs."""
     try:
-        scene = api.load_scene(scene_path, _overrides(sets, _parse_size(size), samples))
+        scene = api.load_scene(scene_path, _overrides(sets, _parse_size(size), samples, shading))
         if aovs:
             scene = api.with_aovs(scene, aovs)
         p = api.plan(scene)

@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from texrender.errors import RenderError, TexrenderError, UsageError
+from texrender.scene.model import MAX_SAMPLES
 
 
 def _fail(err) -> None:
@@ -104,7 +105,8 @@ class _Reporter:
               help="Clear the renderer's in-process caches (environment levels) before every "
                    "run, so each costs what a one-shot render pays (the envmap preset does).")
 @click.option("--size", metavar="WxH", help="Image size for every render, e.g. 640x360.")
-@click.option("--samples", type=click.IntRange(1, 64), help="Anti-aliasing samples per pixel.")
+@click.option("--samples", type=click.IntRange(1, MAX_SAMPLES),
+              help="Anti-aliasing samples per pixel.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a scene key for every render (base scene).")
 @click.option("--threads", type=click.IntRange(1, None), help="Worker threads.")

@@ -19,6 +19,8 @@ shadow     shadow.<light>         no       one grey PNG per light (out.shadow.<l
 shadow_test shadow_test.R/G/B     no       as is: green lit, red shadowed, yellow lit only
                                            thanks to the bias, blue facing away
 light_depth (own files)           yes      out.light_depth.<light>.exr / .png, near dark
+shading_rate shading_rate.N      no       fragments shaded per pixel: log2 of it over the
+                                           image's largest, black 1 .. white most
 normal_perturbed, normal_geometric, tangent: X/Y/Z, PNG v * 0.5 + 0.5; height.H (float32),
 PNG low dark .. high light
 =========  =====================  =======  ================================================
@@ -108,6 +110,13 @@ def _mip_png(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
     return _covered_only(rgb.astype(np.float32), covered)
 
 
+def _rate_png(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
+    rate = np.maximum(values[:, :, 0], 1.0)
+    top = float(np.log2(rate.max())) if rate.size else 0.0
+    level = np.log2(rate) / top if top > 0.0 else np.zeros_like(rate)
+    return _covered_only(_grey(level.astype(np.float32)), covered)
+
+
 def _grey_png(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
     return _covered_only(_grey(np.clip(values[:, :, 0], 0.0, 1.0)), covered)
 
@@ -147,6 +156,9 @@ AOVS: dict[str, AOVSpec] = {
                 "world-space unit tangent (along +u)"),
         AOVSpec("reflection", "reflection", ("X", "Y", "Z"), False, _normal_png,
                 "world-space reflection vector r = 2(n.v)n - v, PNG r * 0.5 + 0.5"),
+        AOVSpec("shading_rate", "shading_rate", ("N",), False, _rate_png,
+                "fragments shaded per pixel: 1 per triangle (pixel), up to the samples "
+                "(sample, and where adaptive re-shaded)"),
         AOVSpec("light_depth", "light_depth", ("Z",), True, _depth_png,
                 "each shadow map's depth, world units, written as files of their own"),
     )

@@ -31,7 +31,9 @@ def fld(default, doc: str, *, choices=None, min=None, max=None, min_exclusive=Fa
 MESH_TYPES = ("plane", "cube", "sphere", "cylinder", "cone", "torus")
 AOV_NAMES = ("depth", "normal", "uv", "uv1", "albedo", "mip_level", "shadow", "shadow_test",
              "light_depth", "normal_perturbed", "normal_geometric", "height", "tangent",
-             "reflection")
+             "reflection", "shading_rate")
+SHADING_MODES = ("pixel", "sample", "adaptive")
+MAX_SAMPLES = 256
 BLEND_MODES = ("mix", "multiply", "add", "screen", "day_night")
 MAX_UV_SETS = 4
 
@@ -40,7 +42,14 @@ MAX_UV_SETS = 4
 class RenderSettings:
     width: int = fld(640, "image width", min=1, unit="pixels")
     height: int = fld(360, "image height", min=1, unit="pixels")
-    samples: int = fld(1, "anti-aliasing samples per pixel (box filter)", min=1, max=64)
+    samples: int = fld(1, "anti-aliasing samples per pixel (box filter)", min=1,
+                       max=MAX_SAMPLES)
+    shading: str = fld("pixel", "where shading runs: once per pixel and triangle (pixel), at "
+                       "every covered sample (sample), or per pixel, then per sample where "
+                       "neighbouring pixels differ (adaptive)", choices=SHADING_MODES)
+    adaptive_threshold: float = fld(0.02, "adaptive: re-shade a pixel per sample where a "
+                                    "neighbour differs by more than this, in c / (1 + c) per "
+                                    "channel", min=0.0)
     background: RGB = fld((0.0, 0.0, 0.0), "linear RGB where nothing is hit")
     ambient: RGB = fld((0.0, 0.0, 0.0), "constant ambient light, times albedo")
     aovs: tuple[str, ...] = fld((), "extra outputs", choices=AOV_NAMES)

@@ -641,7 +641,8 @@ def _put_latlong(env_data, dx, dy, dz, f, wu, wv, wf, wok, k):
 
 
 @device_kernel
-def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, out):
+def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, out,
+                     cone_scale):
     """``out[k]`` = the environment in the direction of record lo + k, for the ``n`` records
     from column ``lo`` of ``rec`` (BATCH_REC, >= lo + n), in any environment (lat-long MIP
     levels or a sphere map's). Direction records (``mirror`` False) give
@@ -651,7 +652,9 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
     texrender.camera; unused for direction records): env_lookup of it, or with a roughness
     ``rec[BR_ROUGH, k] > 0`` env_lookup_roughness. ``box`` (float32, BOX_SIZE or empty: no
     box) makes mirror lookups box-projected: the lookup of box_project's direction from the
-    record's point BR_P along the reflection, with the cone times its factor.
+    record's point BR_P along the reflection, with the cone times its factor. A mirror
+    record's cone is the pixel's times ``cone_scale`` (float32: 1, or 1 / sqrt(S) for a
+    lookup per sample, see tables.footprint_scale).
 
     The shading kernel collects a row's reflections (and background) and looks them up
     here, after the row: the reflection, its cone and the direction-to-texture maths
@@ -719,6 +722,7 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
             dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
                                            sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
                                            bx[k], by[k], bz[k])
+            cone *= cone_scale
             dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
                                           b5, b6, b7, b8)
             _put_sphere(env_data, dx, dy, dz, cone * cs, w0, ws, wt, wp, wf, wok, k)
@@ -727,12 +731,13 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
             dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
                                            sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
                                            bx[k], by[k], bz[k])
-            _put_sphere(env_data, dx, dy, dz, cone, w0, ws, wt, wp, wf, wok, k)
+            _put_sphere(env_data, dx, dy, dz, cone * cone_scale, w0, ws, wt, wp, wf, wok, k)
     elif boxed:
         for k in range(n):
             dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
                                            sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
                                            bx[k], by[k], bz[k])
+            cone *= cone_scale
             dx, dy, dz, cs = _box_project(px[k], py[k], pz[k], dx, dy, dz, b0, b1, b2, b3, b4,
                                           b5, b6, b7, b8)
             _put_latlong(env_data, dx, dy, dz, cone * cs * scale, wu, wv, wf, wok, k)
@@ -741,7 +746,7 @@ def env_lookup_batch(env_data, env_info, box, rec, lo, n, mirror, rays, work, ou
             dx, dy, dz, cone = _mirror_ray(d0x, d0y, d0z, d1x, d1y, d1z, d2x, d2y, d2z, sx[k],
                                            sy[k], rx[k], ry[k], rz[k], ax[k], ay[k], az[k],
                                            bx[k], by[k], bz[k])
-            _put_latlong(env_data, dx, dy, dz, cone * scale, wu, wv, wf, wok, k)
+            _put_latlong(env_data, dx, dy, dz, cone * cone_scale * scale, wu, wv, wf, wok, k)
     elif square:
         for k in range(n):
             _put_sphere(env_data, rx[k], ry[k], rz[k], rc[k], w0, ws, wt, wp, wf, wok, k)
@@ -816,7 +821,7 @@ def env_lookup_batch_many(env_data, env_info, box, rec, mirror, rays, work, out,
         lo = c * chunk
         hi = min(lo + chunk, n)
         env_lookup_batch(env_data, env_info, box, rec, lo, hi - lo, mirror, rays, work[c],
-                         out[lo:hi])
+                         out[lo:hi], np.float32(1.0))
 
 
 @parallel_kernel

@@ -555,6 +555,18 @@ def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow,
     db2dx = P2x + t * Q2x + dtdx * q2
     db1dy = P1y + t * Q1y + dtdy * q1
     db2dy = P2y + t * Q2y + dtdy * q2
+    # The reflection cone starts from the pixel's footprint (env_lookup_batch scales it); the
+    # texture lookups filter over the fragment's: the pixel, or one sample's share of it
+    # (P_FOOTPRINT = 1 / sqrt(S) when each sample is shaded; times 1.0 is exact).
+    pdb1dx = db1dx
+    pdb2dx = db2dx
+    pdb1dy = db1dy
+    pdb2dy = db2dy
+    footprint = params[T.P_FOOTPRINT]
+    db1dx *= footprint
+    db2dx *= footprint
+    db1dy *= footprint
+    db2dy *= footprint
     # The sample is inside the triangle; clamping only removes rounding excursions.
     b1 = min(max(b1, 0.0), 1.0)
     b2 = min(max(b2, 0.0), 1.0 - b1)
@@ -800,10 +812,10 @@ def _fragment(rays, sx, sy, tri, setup, geom, mats, lights, tex, params, shadow,
             # float32: the cone only picks MIP levels, where a relative error of 1e-6 moves a
             # trilinear weight by 1e-6.
             side = np.float32(1.0 if gx * nx + gy * ny + gz * nz >= 0.0 else -1.0)
-            dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, np.float32(db1dx),
-                                                 np.float32(db2dx), side)
-            dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(db1dy),
-                                                 np.float32(db2dy), side)
+            dnx_x, dny_x, dnz_x = _normal_change(normals, i0, i1, i2, np.float32(pdb1dx),
+                                                 np.float32(pdb2dx), side)
+            dnx_y, dny_y, dnz_y = _normal_change(normals, i0, i1, i2, np.float32(pdb1dy),
+                                                 np.float32(pdb2dy), side)
             # Every reflection is deferred to the end of the row: the record carries n, its
             # changes, the image position, the roughness (and for a box-projected map the
             # point), env_lookup_batch computes v (mirror_view), the reflection, its cone and
@@ -859,9 +871,13 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     ``mats`` Materials, ``tex`` Textures, ``shadow`` Shadows, ``env`` Environment, ``out``
     Outputs (the beauty image, alpha and the AOVs), ``scratch`` Scratch. AOV buffers not
     requested in ``flags`` may be empty and are not touched. AOVs are box-filtered like the beauty image (coverage
-    weighted), except depth, which is the nearest surface's. Each triangle in a pixel is
-    shaded once (MSAA-style): at the pixel centre if it covers every sample, else at the
-    centroid of the samples it covers.
+    weighted), except depth, which is the nearest surface's. ``params[P_SHADING]`` says which
+    fragments are shaded: SHADE_PIXEL, each triangle in a pixel once (MSAA-style), at the
+    pixel centre if it covers every sample, else at the centroid of the samples it covers;
+    SHADE_SAMPLE, every covered sample at its own position, with the texture footprint and
+    reflection cone of its share of the pixel (``params[P_FOOTPRINT]``); SHADE_REFINE, the
+    same for the pixels ``scratch.refine`` marks, leaving the others as they are (the
+    adaptive second pass). The shading_rate AOV counts the fragments shaded in each pixel.
 
     ``scratch``: ``accumulators`` float32 (H, max(lights, 1) + 15) and ``stacks`` int32
     (H, STACK_SIZE), each row's accumulators and BVH stack (a row owns its slice: race-free,
@@ -878,7 +894,7 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     atomically, each of the ~25 arrays every shaded fragment passes to _fragment.
     """
     (beauty, alpha, aov_depth, aov_normal, aov_uv, aov_albedo, aov_uv1, aov_mip, aov_shadow,
-     aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl) = out
+     aov_test, aov_ngeom, aov_tangent, aov_height, aov_npert, aov_refl, aov_rate) = out
     extra = (flags & (T.AOV_NORMAL_GEOMETRIC | T.AOV_TANGENT | T.AOV_HEIGHT
                       | T.AOV_NORMAL_PERTURBED | T.AOV_REFLECTION)) != 0
     env_data, env_info, env_sh, env_p = env
@@ -899,6 +915,11 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
     want_albedo = (flags & T.AOV_ALBEDO) != 0
     want_uv1 = (flags & T.AOV_UV1) != 0
     want_mip = (flags & T.AOV_MIP) != 0
+    want_rate = (flags & T.AOV_SHADING_RATE) != 0
+    mode = int(params[T.P_SHADING])
+    per_sample = mode != T.SHADE_PIXEL
+    refine_only = mode == T.SHADE_REFINE
+    cone_scale = params[T.P_FOOTPRINT]
     bg_r = params[T.P_BACKGROUND]
     bg_g = params[T.P_BACKGROUND + 1]
     bg_b = params[T.P_BACKGROUND + 2]
@@ -931,6 +952,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
             setup = scratch.triangle[thread]
             setup_tri = -1
             for x in range(width):
+                if refine_only and scratch.refine[y, x] == 0:
+                    continue  # shaded per pixel already (the adaptive first pass)
                 if want_shadow:
                     shadow_acc[:] = 0.0
                     test_acc[:] = 0.0
@@ -952,34 +975,37 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                 au1 = np.float32(0.0)
                 av1 = np.float32(0.0)
                 amip = np.float32(0.0)
+                n_frag = 0
                 for s in range(n_samples):
                     tri = ids[y, x, s]
                     if tri < 0:
                         continue
-                    first = True
-                    for q in range(s):
-                        if ids[y, x, q] == tri:
-                            first = False
-                            break
-                    if not first:
-                        continue
                     count = 1
                     cx = offsets[s, 0]
                     cy = offsets[s, 1]
-                    for q in range(s + 1, n_samples):
-                        if ids[y, x, q] == tri:
-                            count += 1
-                            cx += offsets[q, 0]
-                            cy += offsets[q, 1]
-                    # Shade where the triangle's samples are: the pixel centre when it covers them
-                    # all, else their centroid (inside the triangle: a convex combination of points
-                    # in it). So the sample pattern does not shift texture lookups in the interior.
-                    if count == n_samples:
-                        cx = 0.5
-                        cy = 0.5
-                    else:
-                        cx /= count
-                        cy /= count
+                    if not per_sample:
+                        first = True
+                        for q in range(s):
+                            if ids[y, x, q] == tri:
+                                first = False
+                                break
+                        if not first:
+                            continue
+                        for q in range(s + 1, n_samples):
+                            if ids[y, x, q] == tri:
+                                count += 1
+                                cx += offsets[q, 0]
+                                cy += offsets[q, 1]
+                        # Shade where the triangle's samples are: the pixel centre when it
+                        # covers them all, else their centroid (inside the triangle: a convex
+                        # combination of points in it). So the sample pattern does not shift
+                        # texture lookups in the interior.
+                        if count == n_samples:
+                            cx = 0.5
+                            cy = 0.5
+                        else:
+                            cx /= count
+                            cy /= count
                     w = np.float32(count) * inv_s
                     if tri != setup_tri:
                         setup_tri = tri
@@ -991,6 +1017,7 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                                   f_refl)
                     if f[3] < np.float32(0.0):
                         continue  # edge-on or degenerate: the samples see past it
+                    n_frag += 1
                     if f[15] > np.float32(0.0):
                         # _fragment wrote the mirror record's fields at column n_rec.
                         rec[BR_WEIGHT, n_rec] = w * f[15]
@@ -1053,6 +1080,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
                     aov_uv1[y, x, 1] = av1
                 if want_mip:
                     aov_mip[y, x] = amip
+                if want_rate:
+                    aov_rate[y, x] = np.float32(n_frag)
                 if want_shadow and aov_shadow.shape[0] > 0:
                     for i in range(n_lights):
                         aov_shadow[y, x, i] = shadow_acc[i]
@@ -1078,7 +1107,8 @@ def shade_rows(first, step, thread, ids, offsets, rays, geom, mats, lights, tex,
             # The row's mirror reflections, then its background, each looked up together.
             if f_refl is not None or f_bg is not None:
                 _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays,
-                             scratch.batch_work[thread], scratch.batch_rgb[thread], beauty, y)
+                             scratch.batch_work[thread], scratch.batch_rgb[thread], beauty, y,
+                             cone_scale)
 
 
 def required_switches(mats, shadow_table, env_params, flags) -> set[str]:
@@ -1142,7 +1172,7 @@ def shade_image(ids, offsets, rays, geom, mats, lights, tex, params, shadow, env
 
 @device_kernel
 def _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays, work, rgb,
-                 beauty, y):
+                 beauty, y, cone_scale):
     """Look up a row's deferred environment records, mirrors then background, and add each
     weighted colour to its pixel (see shade_rows). A function of its own so that a variant
     without reflections and background compiles none of it; no reference counting (jit.
@@ -1152,7 +1182,7 @@ def _row_batches(env_data, env_info, env_box, rec, rec_x, n_rec, bg0, n_bg, rays
         n_batch = n_rec if mirror else n_bg
         if n_batch > 0:
             env_lookup_batch(env_data, env_info, env_box, rec, lo, n_batch, mirror,
-                             rays, work, rgb)
+                             rays, work, rgb, cone_scale)
             for k in range(n_batch):
                 xk = rec_x[lo + k]
                 wk = rec[BR_WEIGHT, lo + k]

@@ -48,7 +48,7 @@ def shade_args(variant) -> tuple:
     shadow = Shadows(np.zeros(1, f32), np.zeros((1, shadows.SH_SIZE), np.float64), *no_bvh(),
                      1e-6)
     # The AOV buffers' ranks: beauty (H, W, 3), alpha (H, W), depth (H, W), normal ...
-    rank = (3, 2, 2, 3, 3, 3, 3, 2, 3, 3, 3, 3, 2, 3, 3)
+    rank = (3, 2, 2, 3, 3, 3, 3, 2, 3, 3, 3, 3, 2, 3, 3, 2)
     out = Outputs(*(np.zeros((1,) * r, f32) for r in rank))
     return (ids, sample_offsets(1), np.zeros((6, 3), np.float64), geom, mats,
             tables.light_table(()), tex, tables.render_params(RenderSettings()), shadow,

@@ -74,6 +74,7 @@ class Outputs(NamedTuple):
     height: np.ndarray            # (H, W)
     normal_perturbed: np.ndarray  # (H, W, 3)
     reflection: np.ndarray        # (H, W, 3)
+    shading_rate: np.ndarray      # (H, W): fragments shaded in the pixel
 
 
 TRIANGLE_SETUP = 32
@@ -89,3 +90,4 @@ class Scratch(NamedTuple):
     batch_work: np.ndarray    # float32 (threads, BATCH_WORK, N): env_lookup_batch's work
     batch_rgb: np.ndarray     # float32 (threads, N, 3): its results
     triangle: np.ndarray      # float64 (threads, TRIANGLE_SETUP): the current triangle's setup
+    refine: np.ndarray        # uint8 (H, W): SHADE_REFINE shades the pixels marked 1

@@ -71,6 +71,8 @@ L_SIZE = 16
 # Render constants (float32).
 P_BACKGROUND = 0    # 3
 P_AMBIENT = 3       # 3
+P_SHADING = 6       # which fragments shade_rows shades (SHADE_PIXEL, SHADE_SAMPLE, SHADE_REFINE)
+P_FOOTPRINT = 7     # texture footprint per fragment, in pixel widths: 1, or 1/sqrt(S) per sample
 P_SIZE = 8
 
 # AOV request bits.
@@ -78,6 +80,10 @@ AOV_DEPTH, AOV_NORMAL, AOV_UV, AOV_ALBEDO, AOV_UV1, AOV_MIP = 1, 2, 4, 8, 16, 32
 AOV_SHADOW, AOV_SHADOW_TEST = 64, 128
 AOV_NORMAL_PERTURBED, AOV_NORMAL_GEOMETRIC, AOV_HEIGHT, AOV_TANGENT = 256, 512, 1024, 2048
 AOV_REFLECTION = 4096
+AOV_SHADING_RATE = 8192
+# P_SHADING values: each triangle of a pixel once (at the centroid of its samples); every
+# covered sample at its own position; per sample, only the pixels scratch.refine marks.
+SHADE_PIXEL, SHADE_SAMPLE, SHADE_REFINE = 0, 1, 2
 
 # Environment parameters (float32).
 E_ACTIVE = 0        # 1: an environment is bound
@@ -92,7 +98,8 @@ AOV_BITS = {"depth": AOV_DEPTH, "normal": AOV_NORMAL, "uv": AOV_UV, "albedo": AO
             "uv1": AOV_UV1, "mip_level": AOV_MIP, "shadow": AOV_SHADOW,
             "shadow_test": AOV_SHADOW_TEST, "light_depth": 0,
             "normal_perturbed": AOV_NORMAL_PERTURBED, "normal_geometric": AOV_NORMAL_GEOMETRIC,
-            "height": AOV_HEIGHT, "tangent": AOV_TANGENT, "reflection": AOV_REFLECTION}
+            "height": AOV_HEIGHT, "tangent": AOV_TANGENT, "reflection": AOV_REFLECTION,
+            "shading_rate": AOV_SHADING_RATE}
 
 _LIGHT_TYPES = {"directional": LIGHT_DIRECTIONAL, "point": LIGHT_POINT, "spot": LIGHT_SPOT}
 
@@ -246,4 +253,14 @@ def render_params(settings) -> np.ndarray:
     p = np.zeros(P_SIZE, dtype=np.float32)
     p[P_BACKGROUND:P_BACKGROUND + 3] = settings.background
     p[P_AMBIENT:P_AMBIENT + 3] = settings.ambient
+    # "adaptive" starts per pixel; the pipeline's second pass sets SHADE_REFINE.
+    per_sample = settings.shading == "sample"
+    p[P_SHADING] = SHADE_SAMPLE if per_sample else SHADE_PIXEL
+    p[P_FOOTPRINT] = footprint_scale(settings.samples) if per_sample else 1.0
     return p
+
+
+def footprint_scale(samples: int) -> float:
+    """The width of one sample's share of the pixel, in pixels: 1 / sqrt(samples). A texture
+    lookup made per sample filters over this (so MIP levels drop by log2(samples) / 2)."""
+    return float(np.float32(1.0 / np.sqrt(samples)))
