@@ -364,8 +364,13 @@ def test_presets_pick_their_target_and_know_reference_and_aov(scene_file, tmp_pa
         with pytest.raises(UsageError, match=message):
             sweep.preset(name, scene, work_dir=tmp_path)
     aa = sweep.preset("antialiasing", scene)
-    assert [p.label for p in aa.all_points()] == ["1", "2", "4", "8", "16", "32"]
-    assert aa.reference == (("render.samples", 64),) and aa.aovs == ()
+    points = aa.all_points()
+    assert [p.label for p in points[:6]] == ["pixel 1", "pixel 2", "pixel 4", "pixel 8",
+                                             "pixel 16", "pixel 32"]
+    assert len(points) == 18 and points[6].label == "sample 1"
+    assert [p.label for p in points if p.default] == ["pixel 1"]
+    assert aa.reference == (("render.shading", "sample"), ("render.samples", 256))
+    assert aa.aovs == ()
 
     textured = texrender.load_scene(scene_file, {
         "textures.c.procedural": "checker", "materials.m.albedo": "c"})

@@ -58,8 +58,8 @@ import numpy as np
 from texrender import api
 from texrender.errors import RenderError, SceneError, TexrenderError, UsageError
 from texrender.scene.loader import DEFAULT_EDGE_PIXELS
-from texrender.scene.model import (AOV_NAMES, Light, RenderSettings, Scene, Shadow, Texture,
-                                   TextureBinding)
+from texrender.scene.model import (AOV_NAMES, MAX_SAMPLES, SHADING_MODES, Light,
+                                   RenderSettings, Scene, Shadow, Texture, TextureBinding)
 from texrender.scene.overrides import parse_override, split_key_path
 from texrender.scene.schema import child_key, index_key
 
@@ -68,6 +68,8 @@ VERSION = 1
 DEFAULT_REPEAT = 3
 DEFAULT_THRESHOLD = 0.01
 PRESETS = ("shadows", "textures", "envmap", "displacement", "antialiasing")
+# texrender's converged render: every covered sample shaded, the most samples a scene allows.
+CONVERGED_SAMPLES = MAX_SAMPLES
 MEASURES = ("rmse", "flip", "over")
 TIME_STATS = ("median", "min")
 FILES = ("results.json", "results.csv", "results.md", "pareto.png")
@@ -1414,11 +1416,18 @@ def _preset_antialiasing(scene: Scene, target=None, work_dir=None) -> SweepSpec:
     d = RenderSettings()
     samples = (1, 2, 4, 8, 16, 32)
     return SweepSpec(
-        axes=(Axis("render.samples", tuple(Setting(str(s), (("render.samples", s),),
-                                                   s == d.samples) for s in samples)),),
-        reference=(("render.samples", 64),), aovs=(), name="antialiasing",
-        description=("Anti-aliasing samples per pixel (box filter) against 64; shading runs "
-                     "once per pixel and triangle, so samples smooth edges, not textures."),
-        reference_label="64 samples",
-        default_note=(f"Renderer default: samples = {d.samples}; the scene sets "
-                      f"{scene.render.samples}."))
+        axes=(Axis("render.shading", tuple(Setting(m, (("render.shading", m),), m == d.shading)
+                                           for m in SHADING_MODES)),
+              Axis("render.samples", tuple(Setting(str(s), (("render.samples", s),),
+                                                   s == d.samples) for s in samples))),
+        reference=(("render.shading", "sample"), ("render.samples", CONVERGED_SAMPLES)),
+        aovs=(), name="antialiasing",
+        description=("Samples per pixel (box filter) in each shading mode, against texrender's "
+                     f"converged render (every sample shaded, {CONVERGED_SAMPLES} samples): "
+                     "`pixel` shades each triangle once per pixel, so its samples smooth "
+                     "geometric edges only; `sample` shades every covered sample and converges "
+                     "on texture, shadow and reflection edges too; `adaptive` shades per sample "
+                     "only where neighbouring pixels differ."),
+        reference_label=f"sample, {CONVERGED_SAMPLES} samples",
+        default_note=(f"Renderer default: shading = {d.shading}, samples = {d.samples}; the "
+                      f"scene sets {scene.render.shading}, {scene.render.samples}."))
