@@ -3,6 +3,7 @@
     .venv/bin/python bench/accuracy_tables.py            # all presets, a few minutes
     .venv/bin/python bench/accuracy_tables.py --resume   # reuse out/accuracy/*/results.json
     .venv/bin/python bench/accuracy_tables.py --only shadows,antialiasing --repeat 5
+                                          # (keeps the doc's other presets' sections)
 
 Each preset runs through ``texrender.sweep.run_sweep`` (what `texrender sweep --preset` runs)
 on one example scene at 640x360; the reports go to out/accuracy/<preset>/ and the plots are
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import shutil
 import sys
 import time
@@ -125,18 +127,29 @@ def placement(row: dict, rows: list, metric: str, what: str) -> tuple[str, tuple
 
 
 def _sample_order_note(rows: list, metric: str) -> list[str]:
-    """More samples should mean less error against 64; say so where they do not."""
-    by = sorted(rows, key=lambda r: int(r["label"]))
-    worse = [(a, b) for a, b in zip(by, by[1:]) if _error(b, metric) > _error(a, metric)]
-    if not worse:
-        return ["The error falls with every doubling of the sample count."]
-    pairs = "; ".join(f"{b['label']} samples: {_error(b, metric):.3g} against "
-                      f"{a['label']}: {_error(a, metric):.3g}" for a, b in worse)
-    return [f"The error does **not** fall steadily with the sample count ({pairs}). Each "
-            "triangle in a pixel is shaded once (at the pixel centre when it covers every "
-            "sample, else at its samples' centroid), so more samples refine edges and "
-            "coverage only; where a setting's texture or shading error dominates, the edge "
-            "gain can be smaller than the run-to-run noise of the reference comparison."]
+    """More samples should mean less error against the converged render; per shading mode
+    (labels "<mode> <samples>"), say so where they do not."""
+    modes: dict[str, list] = {}
+    for r in rows:
+        mode, _, samples = r["label"].rpartition(" ")
+        modes.setdefault(mode, []).append((int(samples), r))
+    notes = []
+    for mode, items in modes.items():
+        by = [r for _, r in sorted(items, key=lambda item: item[0])]
+        worse = [(a, b) for a, b in zip(by, by[1:]) if _error(b, metric) > _error(a, metric)]
+        if not worse:
+            notes.append(f"`{mode}`: the error falls with every doubling of the sample count.")
+            continue
+        pairs = "; ".join(f"{b['label']}: {_error(b, metric):.3g} against {a['label']}: "
+                          f"{_error(a, metric):.3g}" for a, b in worse)
+        why = ("each triangle in a pixel is shaded once (at the pixel centre when it covers "
+               "every sample, else at its samples' centroid), so more samples refine edges and "
+               "coverage only, and the texture and shading aliasing that dominates stays"
+               if mode == "pixel" else
+               "the gain of one doubling is within the run-to-run noise of the comparison")
+        notes.append(f"`{mode}`: the error does **not** fall steadily with the sample count "
+                     f"({pairs}): {why}.")
+    return notes
 
 
 def run_preset(name: str, repeat: int, resume: bool) -> dict:
@@ -204,6 +217,24 @@ def section(run: dict) -> tuple[list[str], list[tuple[str, bool]]]:
     return lines, verdicts
 
 
+def _kept(path: Path, names: list[str]) -> tuple[dict, dict]:
+    """From the doc already at ``path``: the sections and summary rows of the presets not in
+    ``names`` (what ``--only`` did not re-measure stays as it was)."""
+    if not path.exists():
+        return {}, {}
+    text = path.read_text(encoding="utf-8")
+    sections, rows = {}, {}
+    for sec in re.split(r"^(?=## )", text, flags=re.M):
+        m = re.match(r"## (\w+): ", sec)
+        if m and m[1] in RUNS and m[1] not in names:
+            sections[m[1]] = sec.rstrip("\n").split("\n") + [""]
+    for line in text.splitlines():
+        m = re.match(r"\| (\w+): ", line)
+        if m and m[1] in RUNS and m[1] not in names:
+            rows.setdefault(m[1], []).append(line)
+    return sections, rows
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", help="comma-separated presets (default: all)")
@@ -245,16 +276,26 @@ def main():
         "Pareto front uses each preset's own error (its AOV's RMSE, else the beauty's); "
         "`+x %` in the `front` column: another point is at least as good in both and x % "
         "better in one (\"within 5 %\" means x <= 5). See docs/sweep.md.", ""]
-    body, verdicts = [], []
-    for run in runs:
-        sec, v = section(run)
-        body += sec
-        verdicts += v
+    kept_sections, kept_rows = _kept(args.output, names) if args.only else ({}, {})
+    if kept_sections:
+        lines[-2] += (" The sections of " + ", ".join(f"`{n}`" for n in kept_sections)
+                      + " are from an earlier generation (`--only` left them as they were; "
+                      "git log shows when and on which machine).")
+    done = {run["name"]: section(run) for run in runs}
+    body, summary, verdicts = [], [], []
+    for name in RUNS:  # the presets in their usual order, re-measured or kept
+        if name in done:
+            sec, v = done[name]
+            body += sec
+            verdicts += v
+            summary += [f"| {what} | {'yes' if ok else '**no**'}"
+                        f"{' (timing-sensitive: the run times overlap)' if shaky and not ok else ''}"
+                        " |" for what, (ok, shaky) in v]
+        elif name in kept_sections:
+            body += kept_sections[name]
+            summary += kept_rows.get(name, [])
     lines += ["## Summary", "", "| default | on or within 5 % of its front |", "|---|---|"]
-    lines += [f"| {what} | {'yes' if ok else '**no**'}"
-              f"{' (timing-sensitive: the run times overlap)' if shaky and not ok else ''} |"
-              for what, (ok, shaky) in verdicts]
-    lines += [""] + body
+    lines += summary + [""] + body
     text = "\n".join(lines).rstrip() + "\n"
     with atomic_paths([args.output]) as (tmp,):
         tmp.write_text(text, encoding="utf-8")

@@ -8,16 +8,19 @@ down) and against texrender's converged render (sample, 256 samples): ``sample``
 samples against ``pixel`` at 16, and ``sample`` at 64 against 16.
 s1, s2: the peer scenes (../shared/peers), their error against texrender's converged render
 (``shading = "sample"``, 256 samples, ray-traced shadows) in RMSE and mean LDR-FLIP, and the
-median warm ``render()`` time; with the OpenGL peer's image in ../shared/peers/out (written
-by bench/bench_peers.py) its error against the same converged render too. ``--scale``
+median warm ``render()`` time; with the OpenGL peer's image where the peer writes it
+($PEER_OUT, else <tmp>/texrender-peers, by bench/bench_peers.py) its error against the same
+converged render too. ``--scale``
 shrinks the images (1: the scenes' 1280x720) for a quick look.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,6 +34,8 @@ from texrender.scene import parse_scene  # noqa: E402
 from texrender.sweep import downsample, image_errors  # noqa: E402
 
 PEERS = ROOT.parent / "shared" / "peers"
+# Where the peer writes its images ($PEER_OUT, else the temporary directory: peers/scenes.py).
+PEER_OUT = Path(os.environ.get("PEER_OUT", Path(tempfile.gettempdir()) / "texrender-peers"))
 PEER_IMAGES = {"s1": "moderngl-msaa4-sm2048-pcf1_s1.exr", "s2": "moderngl-msaa4_s2.exr"}
 
 
@@ -117,7 +122,7 @@ def peer_scene(name, args) -> None:
         r, t = timed(load(name, args.scale, **{"render.shading": mode, "render.samples": 16}),
                      args.repeats)
         errors[mode] = (report(f"{mode}, 16 samples", r.image, t), t)
-    peer = PEERS / "out" / PEER_IMAGES[name]
+    peer = PEER_OUT / PEER_IMAGES[name]
     if peer.exists() and args.scale == 1.0:
         from texrender.golden import read_image
 

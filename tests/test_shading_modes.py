@@ -131,16 +131,9 @@ def test_one_sample_is_the_same_image_in_every_mode(scene):
                                          "render.aovs": ["depth", "normal", "reflection"]})
         r = texrender.render(s)
         images[mode] = (r.image, r.aovs["depth"], r.aovs["normal"], r.aovs["reflection"])
-    for a, b in zip(images["pixel"], images["sample"]):
-        np.testing.assert_array_equal(a, b)
-    # Adaptive re-shades some pixels in a second pass, whose row batches of environment
-    # lookups hold only those pixels: a lookup's place in the vectorised loop moves, and the
-    # vector and scalar iterations round 1/sqrt differently (envmap.env_lookup_batch: up to
-    # 4e-6 relative). Everything else is the same bits.
-    np.testing.assert_allclose(images["adaptive"][0], images["pixel"][0], rtol=1e-5,
-                               atol=1e-7)
-    for a, b in zip(images["pixel"][1:], images["adaptive"][1:]):
-        np.testing.assert_array_equal(a, b)
+    for mode in ("sample", "adaptive"):  # (adaptive has nothing to refine at one sample)
+        for a, b in zip(images["pixel"], images[mode]):
+            np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("mode", ["sample", "adaptive"])

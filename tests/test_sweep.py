@@ -367,7 +367,7 @@ def test_presets_pick_their_target_and_know_reference_and_aov(scene_file, tmp_pa
     points = aa.all_points()
     assert [p.label for p in points[:6]] == ["pixel 1", "pixel 2", "pixel 4", "pixel 8",
                                              "pixel 16", "pixel 32"]
-    assert len(points) == 18 and points[6].label == "sample 1"
+    assert len(points) == 16 and points[6].label == "sample 2"  # 1 sample: once
     assert [p.label for p in points if p.default] == ["pixel 1"]
     assert aa.reference == (("render.shading", "sample"), ("render.samples", 256))
     assert aa.aovs == ()

@@ -259,7 +259,8 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
         aov = _aov_buffers(plan)
         tri_material = geom.tri_material if geom.triangle_count else np.zeros(1, np.int32)
         check_variant(features.shade_variant(), mats, setup.table, env.params, flags)
-        adaptive = scene.render.shading == "adaptive"
+        # At one sample a pixel's samples are its one sample: nothing to refine.
+        adaptive = scene.render.shading == "adaptive" and samples > 1
         scratch = _shade_scratch(height, width, samples, len(scene.lights), refine=adaptive)
         shade_args = [vis.ids, sample_offsets(samples), view.rays,
                       Geometry(geom.positions, geom.normals, geom.uvs, geom.indices,
@@ -270,6 +271,8 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
                       scratch, kernel_variant(features)]
         shade_image(*shade_args)
     shading = {"mode": scene.render.shading}
+    if scene.render.shading == "adaptive":
+        shading.update(refined_pixels=0, threshold=scene.render.adaptive_threshold)
     if adaptive:
         with timer("refine"):
             # The pixels whose neighbours differ, shaded again at every covered sample.

@@ -278,7 +278,7 @@ def make_plan(scene: Scene) -> Plan:
     where = {"pixel": "once per pixel and triangle", "sample": "at every covered sample",
              "adaptive": "once per pixel and triangle"}[r.shading]
     passes.append(PassPlan("shade", f"deferred, {lighting}, {where}"))
-    if r.shading == "adaptive":
+    if r.shading == "adaptive" and s > 1:
         passes.append(PassPlan("refine", "again at every covered sample where a neighbour "
                                f"differs by > {r.adaptive_threshold:g}"))
 

@@ -1415,11 +1415,14 @@ def _preset_displacement(scene: Scene, target=None, work_dir=None) -> SweepSpec:
 def _preset_antialiasing(scene: Scene, target=None, work_dir=None) -> SweepSpec:
     d = RenderSettings()
     samples = (1, 2, 4, 8, 16, 32)
+    axes = (Axis("render.shading", tuple(Setting(m, (("render.shading", m),), m == d.shading)
+                                         for m in SHADING_MODES)),
+            Axis("render.samples", tuple(Setting(str(s), (("render.samples", s),),
+                                                 s == d.samples) for s in samples)))
+    # One sample is one render in every mode (a pixel's one sample is the pixel): once.
+    points = [p for p in cartesian(axes) if p.labels[1] != "1" or p.labels[0] == "pixel"]
     return SweepSpec(
-        axes=(Axis("render.shading", tuple(Setting(m, (("render.shading", m),), m == d.shading)
-                                           for m in SHADING_MODES)),
-              Axis("render.samples", tuple(Setting(str(s), (("render.samples", s),),
-                                                   s == d.samples) for s in samples))),
+        axes=axes, points=tuple(points),
         reference=(("render.shading", "sample"), ("render.samples", CONVERGED_SAMPLES)),
         aovs=(), name="antialiasing",
         description=("Samples per pixel (box filter) in each shading mode, against texrender's "
@@ -1427,7 +1430,8 @@ def _preset_antialiasing(scene: Scene, target=None, work_dir=None) -> SweepSpec:
                      "`pixel` shades each triangle once per pixel, so its samples smooth "
                      "geometric edges only; `sample` shades every covered sample and converges "
                      "on texture, shadow and reflection edges too; `adaptive` shades per sample "
-                     "only where neighbouring pixels differ."),
+                     "only where neighbouring pixels differ. At one sample the three are the "
+                     "same render, swept once."),
         reference_label=f"sample, {CONVERGED_SAMPLES} samples",
         default_note=(f"Renderer default: shading = {d.shading}, samples = {d.samples}; the "
                       f"scene sets {scene.render.shading}, {scene.render.samples}."))
