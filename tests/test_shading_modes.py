@@ -175,6 +175,46 @@ def test_256_samples_on_slivers_poles_and_grazing_angles_stay_finite():
     assert 0.0 < a.alpha.mean() < 1.0  # sky above the horizon
 
 
+def test_samples_exactly_on_the_shared_edge_of_two_triangles_count_once():
+    # A 4 x 4 plane turned 90 degrees about y: its diagonal z = x runs through pixel
+    # (i, i - 2)'s two samples (2 samples: at 4/16 and 12/16 of the pixel on both axes), so
+    # the raster's tie rule, not chance, decides which triangle has them: every sample is
+    # covered exactly once and shaded once.
+    def plane(shading):
+        return parse_scene({
+            "render": {"width": 8, "height": 4, "samples": 2, "shading": shading,
+                       "aovs": ["shading_rate"], "ambient": [1.0, 1.0, 1.0]},
+            "camera": {"type": "orthographic", "eye": [0.0, 5.0, 0.0],
+                       "look_at": [0.0, 0.0, 0.0], "up": [0.0, 0.0, -1.0], "view_height": 2.0},
+            "materials": {"m": {"albedo": [1.0, 1.0, 1.0]}},
+            "objects": [{"mesh": "plane", "size": [4.0, 4.0], "rotate": [0.0, 90.0, 0.0],
+                         "material": "m"}]})
+    # Per pixel, both samples on the edge go to the same triangle (one rule, one line): one
+    # fragment everywhere; per sample, two.
+    for mode, rate in (("sample", 2.0), ("pixel", 1.0)):
+        r = texrender.render(plane(mode))
+        np.testing.assert_array_equal(r.alpha, np.ones((4, 8), np.float32))
+        np.testing.assert_array_equal(r.image, np.ones((4, 8, 3), np.float32))
+        np.testing.assert_array_equal(r.aovs["shading_rate"], np.full((4, 8), rate, np.float32))
+
+
+def test_a_sample_exactly_on_a_texel_boundary_takes_one_texel_deterministically():
+    # The edge moved to x = 0.375 of column 3, where a sample of the 4-sample pattern sits:
+    # its nearest lookup lands on the boundary u' = 0.5 and takes one of the two texels. The
+    # pixel is then 2/4 or 3/4 white, the same on every run and thread count.
+    assert 0.375 in sample_offsets(4)[:, 0]
+    edge_x = -2.0 + (COLUMN + 0.375) * 0.5
+    binding = {"texture": "halves", "offset": [0.5 - (edge_x + 10.0) / 40.0, 0.0]}
+    scene = edge_scene("sample", 4, material={"albedo": binding})
+    one = texrender.render(scene, threads=1).image
+    two = texrender.render(scene, threads=2).image
+    np.testing.assert_array_equal(one, two)
+    assert set(np.unique(one[:, COLUMN, 0])) <= {0.5, 0.75}
+    assert len(set(np.unique(one[:, COLUMN, 0]))) == 1  # the same in every row
+    np.testing.assert_array_equal(one[:, COLUMN + 1:, 0], 1.0)
+    np.testing.assert_array_equal(one[:, :COLUMN, 0], 0.0)
+
+
 def test_plan_lists_the_refine_pass_only_for_adaptive():
     names = [p.name for p in make_plan(edge_scene("adaptive", 4)).passes]
     assert names[-2:] == ["shade", "refine"]
