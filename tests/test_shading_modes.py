@@ -233,3 +233,36 @@ def test_samples_above_256_are_refused():
     with pytest.raises(SceneError) as err:
         edge_scene("sample", 257)
     assert "render.samples" in str(err.value)
+
+
+def reference_mask(beauty, alpha, threshold):
+    """refine_mask in NumPy: c / (1 + c) and alpha against each of the 8 neighbours."""
+    mapped = np.concatenate([np.maximum(beauty, 0) / (1 + np.maximum(beauty, 0)),
+                             alpha[:, :, None]], axis=2).astype(np.float32)
+    h, w, _ = mapped.shape
+    padded = np.full((h + 2, w + 2, 4), np.nan, np.float32)
+    padded[1:-1, 1:-1] = mapped
+    hit = np.zeros((h, w), bool)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                other = padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                with np.errstate(invalid="ignore"):
+                    hit |= (np.abs(mapped - other) > threshold).any(axis=2)  # NaN: no pixel
+    return (hit & (alpha > 0)).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_refine_mask_matches_a_numpy_reference(seed):
+    from texrender.shading.adaptive import refine_mask
+
+    rng = np.random.default_rng(seed)
+    beauty = (rng.random((37, 53, 3)) * rng.choice([0.01, 0.1, 3.0], (37, 53, 1))).astype(
+        np.float32)
+    alpha = np.where(rng.random((37, 53)) > 0.15, 1.0, rng.choice([0.0, 0.5], (37, 53)))
+    alpha = alpha.astype(np.float32)
+    mask = np.full((37, 53), 7, np.uint8)
+    count = refine_mask(beauty, alpha, 0.02, mask)
+    expected = reference_mask(beauty, alpha, np.float32(0.02))
+    np.testing.assert_array_equal(mask, expected)
+    assert count == int(expected.sum()) and 0 < count < expected.size
