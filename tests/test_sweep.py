@@ -436,6 +436,40 @@ def test_cli_end_to_end(scene_file, tmp_path):
     assert none.exit_code == 2 and "nothing to sweep" in none.output
 
 
+def test_cli_default_reference_is_the_converged_render(scene_file, tmp_path):
+    out = tmp_path / "rep"
+    res = CliRunner().invoke(cli, ["sweep", str(scene_file), "--vary",
+                                   "lights[0].shadow.resolution=64,128", "-o", str(out),
+                                   "--repeat", "1", "--size", "16x12"],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "results.json").read_text())
+    scene = texrender.load_scene(scene_file, {"render.width": 16, "render.height": 12})
+    assert doc["reference"]["label"].startswith("converged")
+    assert [tuple(o) for o in doc["reference"]["overrides"]] == list(
+        sweep.converged_reference(scene))
+
+
+def test_converged_reference_shades_every_sample_traces_shadows_and_box_filters():
+    from texrender.scene import parse_scene
+
+    camera = {"eye": [0, 3, 5]}
+    scene = parse_scene({
+        "render": {"width": 1280, "height": 720}, "camera": camera,
+        "textures": {"a.b": {"procedural": "checker"}, "c": {"procedural": "checker"}},
+        "materials": {"m": {"albedo": "c"}},
+        "lights": [{"type": "directional", "direction": [0, -1, 0]},
+                   {"type": "point", "position": [0, 2, 0], "shadow": {"technique": "none"}}],
+        "objects": [{"mesh": "plane", "material": "m"}]})
+    assert sweep.converged_reference(scene) == (
+        ("render.shading", "sample"), ("render.samples", 256),
+        ("lights[0].shadow.technique", "raytraced"),
+        ('textures."a.b".filter', "sat"), ("textures.c.filter", "sat"))
+    big = parse_scene({"render": {"width": 4096, "height": 4096}, "camera": camera,
+                       "objects": [{"mesh": "plane"}]})
+    assert sweep.converged_reference(big)[1] == ("render.samples", 16)  # 2**28 / 4096**2
+
+
 def _has_matplotlib():
     try:
         import matplotlib  # noqa: F401

@@ -1197,6 +1197,26 @@ def _label_points(ax, pts, dpi: float) -> None:
 
 # ============================================================== presets
 
+def converged_reference(scene: Scene) -> tuple[Override, ...]:
+    """texrender's own exact image of ``scene`` as overrides: every covered sample shaded, as
+    many samples as its size allows (CONVERGED_SAMPLES, or fewer where width x height x
+    samples would pass the 2**28 limit), ray-traced shadows for every light that casts
+    shadows, and every texture box-filtered exactly (``sat``: the integral of its texels over
+    each sample's footprint). ``texrender sweep`` compares against it when neither a preset
+    nor ``--reference`` says otherwise."""
+    from texrender.scene.loader import MAX_IMAGE_SAMPLES
+
+    pixels = scene.render.width * scene.render.height
+    samples = max(1, min(CONVERGED_SAMPLES, MAX_IMAGE_SAMPLES // pixels))
+    over: list[Override] = [("render.shading", "sample"), ("render.samples", samples)]
+    for i, light in enumerate(scene.lights):
+        if light.shadow.technique != "none":
+            over.append((f"lights[{i}].shadow.technique", "raytraced"))
+    for name in scene.textures:
+        over.append((child_key(child_key("textures", name), "filter"), "sat"))
+    return tuple(over)
+
+
 def preset(name: str, scene: Scene, *, target: str | None = None, work_dir=None) -> SweepSpec:
     """The sweep for one of the common questions, on ``scene`` (loaded with the sweep's base
     overrides): ``shadows``, ``textures``, ``envmap``, ``displacement``, ``antialiasing``

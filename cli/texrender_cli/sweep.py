@@ -81,8 +81,9 @@ class _Reporter:
                    "material (default: the first that fits).")
 @click.option("--reference", "references", multiple=True, metavar="KEY=VALUE",
               help="Override giving the exact reference, applied to the base scene; "
-                   "repeatable. Without it (and without a preset) the reference is the scene "
-                   "as given.")
+                   "repeatable. Without it (and without a preset) the reference is texrender's "
+                   "converged render: render.shading = \"sample\" at 256 samples, ray-traced "
+                   "shadows, sat-filtered textures.")
 @click.option("-o", "--output", type=click.Path(path_type=Path, file_okay=False),
               help="Report directory (results.json/.csv/.md, pareto.png). "
                    "Default: sweep-<scene name>.")
@@ -141,8 +142,12 @@ def sweep_command(scene_path, varies, preset, target, references, output, repeat
                 spec = dataclasses.replace(spec, reference=reference,
                                                  reference_label="reference")
         else:
+            label = "reference"
+            if not references:  # the exact image: texrender's converged render
+                reference = sweep.converged_reference(api.load_scene(scene_path, dict(base)))
+                label = "converged (every sample shaded, ray-traced shadows, sat textures)"
             spec = sweep.SweepSpec(axes=tuple(sweep.parse_vary(v) for v in varies),
-                                   reference=reference)
+                                   reference=reference, reference_label=label)
         if aovs:
             spec = dataclasses.replace(spec, aovs=tuple(aovs))
         if metric:
