@@ -288,9 +288,9 @@ def main():
             sec, v = done[name]
             body += sec
             verdicts += v
-            summary += [f"| {what} | {'yes' if ok else '**no**'}"
-                        f"{' (timing-sensitive: the run times overlap)' if shaky and not ok else ''}"
-                        " |" for what, (ok, shaky) in v]
+            for what, (ok, shaky) in v:
+                note = " (timing-sensitive: the run times overlap)" if shaky and not ok else ""
+                summary.append(f"| {what} | {'yes' if ok else '**no**'}{note} |")
         elif name in kept_sections:
             body += kept_sections[name]
             summary += kept_rows.get(name, [])

@@ -271,8 +271,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
                       scratch, kernel_variant(features)]
         shade_image(*shade_args)
     shading = {"mode": scene.render.shading}
-    if scene.render.shading == "adaptive":
-        shading.update(refined_pixels=0, threshold=scene.render.adaptive_threshold)
+    refined = 0
     if adaptive:
         with timer("refine"):
             # The pixels whose neighbours differ, shaded again at every covered sample.
@@ -284,6 +283,7 @@ def _run(scene: Scene, plan: Plan, threads: int | None, progress, worker=None):
                 again[tables.P_FOOTPRINT] = tables.footprint_scale(samples)
                 shade_args[7] = again
                 shade_image(*shade_args)
+    if scene.render.shading == "adaptive":
         shading.update(refined_pixels=refined, threshold=scene.render.adaptive_threshold)
 
     aovs = {name: aov[name] for name in plan.aovs if name != "light_depth"}

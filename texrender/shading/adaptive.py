@@ -11,12 +11,14 @@ dark and in bright (HDR) areas: 0.02 is about 1/50 of the displayable range.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from texrender.jit import kernel, run_shares
 
+
 @kernel
-def _tonemapped(beauty, alpha, out, first, step):
+def _tonemap_rows(first, step, worker, beauty, alpha, out):
     """out[y, x] = (r, g, b) / (1 + (r, g, b)) and alpha, for rows first, first + step, ..."""
     height, width = alpha.shape
     one = np.float32(1.0)
@@ -69,8 +71,6 @@ def refine_mask(beauty: np.ndarray, alpha: np.ndarray, threshold: float,
     """Fill ``mask`` (uint8 (H, W)) with the pixels to shade again per sample; their count.
 
     ``beauty`` float32 (H, W, 3) and ``alpha`` (H, W) are the per-pixel pass's result."""
-    import numba
-
     height, width = alpha.shape
     mapped = np.empty((height, width, 4), dtype=np.float32)
     threads = max(1, min(numba.get_num_threads(), height))
@@ -80,8 +80,3 @@ def refine_mask(beauty: np.ndarray, alpha: np.ndarray, threshold: float,
     hits = np.zeros((threads, width), dtype=np.float32)
     run_shares(_mark_rows, height, mapped, np.float32(threshold), mask, hits, counts)
     return int(counts.sum())
-
-
-@kernel
-def _tonemap_rows(first, step, worker, beauty, alpha, mapped):
-    _tonemapped(beauty, alpha, mapped, first, step)
